@@ -1,0 +1,216 @@
+"""Tests for lrxr.metrics_log: JSON Lines, resume truncation, TensorBoard, progress, tables."""
+
+from __future__ import annotations
+
+import io
+import json
+import math
+import sys
+
+import jax.numpy as jnp
+import numpy as np
+import pytest
+
+from lrxr import metrics_log
+from lrxr.metrics_log import (
+    MetricsLogger,
+    Progress,
+    format_table,
+    json_safe,
+    read_jsonl,
+    truncate_jsonl,
+)
+
+
+def _strict_json(line: str):
+    def reject(token):
+        raise AssertionError(f"non-standard JSON token {token}")
+
+    return json.loads(line, parse_constant=reject)
+
+
+def test_records_round_trip_with_non_finite_values(tmp_path):
+    path = tmp_path / "run" / "metrics.jsonl"
+    with MetricsLogger(path) as log:
+        rec = log.log(0, {"loss": 2.5, "sr": np.float32(0.25), "n": np.int64(7),
+                          "r": jnp.asarray(1.5), "one": jnp.ones((1,))}, phase="il",
+                      wall_time=123.0)
+        log.log(np.int32(10), {"loss": math.nan, "up": math.inf, "down": -math.inf}, phase="rl")
+    assert rec == {"step": 0, "phase": "il", "wall_time": 123.0,
+                   "metrics": {"loss": 2.5, "sr": 0.25, "n": 7, "r": 1.5, "one": 1.0}}
+    lines = path.read_text().splitlines()
+    assert len(lines) == 2
+    raw = [_strict_json(line) for line in lines]  # strict JSON: no NaN / Infinity tokens
+    assert raw[1]["metrics"] == {"loss": "nan", "up": "inf", "down": "-inf"}
+    records = read_jsonl(path)
+    assert records[0]["metrics"]["n"] == 7 and isinstance(records[0]["metrics"]["n"], int)
+    m = records[1]["metrics"]
+    assert math.isnan(m["loss"]) and m["up"] == math.inf and m["down"] == -math.inf
+    assert records[1]["step"] == 10 and records[1]["wall_time"] > 1e9
+    assert [r["step"] for r in read_jsonl(path, phase="rl")] == [10]
+
+
+@pytest.mark.parametrize(
+    ("step", "metrics", "error", "message"),
+    [
+        (1, {"x": np.zeros(3)}, ValueError, "metric 'x' must be a scalar, got an array of shape"),
+        (1, {"x": "high"}, TypeError, "metric 'x' must be a number"),
+        (-1, {"x": 1.0}, ValueError, "non-negative integer"),
+        (1.5, {"x": 1.0}, ValueError, "non-negative integer"),
+        (True, {"x": 1.0}, ValueError, "non-negative integer"),
+    ],
+)
+def test_bad_records_are_rejected(tmp_path, step, metrics, error, message):
+    with MetricsLogger(tmp_path / "m.jsonl") as log, pytest.raises(error, match=message):
+        log.log(step, metrics)
+    assert (tmp_path / "m.jsonl").read_text() == ""
+
+
+def test_closed_logger_raises(tmp_path):
+    log = MetricsLogger(tmp_path / "m.jsonl")
+    log.close()
+    log.close()  # idempotent
+    with pytest.raises(ValueError, match="closed"):
+        log.log(0, {"x": 1.0})
+
+
+def test_append_keeps_history_and_resume_drops_later_steps(tmp_path):
+    path = tmp_path / "m.jsonl"
+    with MetricsLogger(path) as log:
+        for step in range(0, 50, 10):
+            log.log(step, {"loss": float(step)})
+    with MetricsLogger(path) as log:  # plain reopen: append
+        log.log(50, {"loss": 50.0})
+    assert [r["step"] for r in read_jsonl(path)] == [0, 10, 20, 30, 40, 50]
+    # A crash after step 50 but the last checkpoint was at 20: resume there.
+    with MetricsLogger(path, resume_step=20) as log:
+        assert log.dropped == 3
+        log.log(30, {"loss": -30.0})
+    records = read_jsonl(path)
+    assert [r["step"] for r in records] == [0, 10, 20, 30]
+    assert records[-1]["metrics"]["loss"] == -30.0
+    with MetricsLogger(path, overwrite=True):
+        pass
+    assert read_jsonl(path) == []
+    with pytest.raises(ValueError, match="contradictory"):
+        MetricsLogger(path, overwrite=True, resume_step=3)
+
+
+def test_torn_final_line_is_skipped_and_repaired(tmp_path):
+    path = tmp_path / "m.jsonl"
+    with MetricsLogger(path) as log:
+        log.log(1, {"x": 1.0})
+        log.log(2, {"x": 2.0})
+    path.write_text(path.read_text() + '{"step": 3, "pha')  # crash mid-write
+    with pytest.warns(RuntimeWarning, match="truncated final line"):
+        assert [r["step"] for r in read_jsonl(path)] == [1, 2]
+    assert truncate_jsonl(path, max_step=1) == 1
+    assert path.read_text().count("\n") == 1
+    path.write_text(path.read_text() + '{"step": 3, "pha')
+    with MetricsLogger(path) as log:  # reopening repairs it before appending
+        log.log(4, {"x": 4.0})
+    assert [r["step"] for r in read_jsonl(path)] == [1, 4]
+    assert truncate_jsonl(tmp_path / "absent.jsonl", 3) == 0
+
+
+def test_corrupt_middle_line_is_an_error(tmp_path):
+    path = tmp_path / "m.jsonl"
+    path.write_text('{"step": 1}\nnot json\n{"step": 2}\n')
+    with pytest.raises(ValueError, match=r"m.jsonl:2: not a JSON record"):
+        read_jsonl(path)
+    path.write_text('{"step": 1}\n[1, 2]\n')
+    with pytest.raises(ValueError, match="expected a JSON object"):
+        read_jsonl(path)
+
+
+def test_tensorboard_missing_warns_once(tmp_path, monkeypatch):
+    monkeypatch.setattr(metrics_log, "_tensorboard_available", lambda: False)
+    monkeypatch.setattr(metrics_log, "_TENSORBOARD_WARNED", False)
+    with pytest.warns(RuntimeWarning, match="neither tensorboardX nor tensorboard"):
+        log = MetricsLogger(tmp_path / "a.jsonl", tensorboard=True)
+    assert not log.tensorboard_enabled
+    log.log(1, {"x": 1.0})
+    log.close()
+    import warnings
+
+    with warnings.catch_warnings():
+        warnings.simplefilter("error")
+        MetricsLogger(tmp_path / "b.jsonl", tensorboard=True).close()
+    assert read_jsonl(tmp_path / "a.jsonl")[0]["metrics"] == {"x": 1.0}
+
+
+def _read_scalars(logdir):
+    from tensorboard.backend.event_processing.event_accumulator import EventAccumulator
+
+    acc = EventAccumulator(str(logdir))
+    acc.Reload()
+    return {tag: [(e.step, e.value) for e in acc.Scalars(tag)] for tag in acc.Tags()["scalars"]}
+
+
+@pytest.mark.parametrize("backend", ["tensorboardX", "tensorboard"])
+def test_tensorboard_scalars(tmp_path, monkeypatch, backend):
+    pytest.importorskip("tensorboard", reason="tensorboard is optional and not installed")
+    if backend == "tensorboardX":
+        pytest.importorskip("tensorboardX", reason="tensorboardX is optional and not installed")
+    else:
+        monkeypatch.setitem(sys.modules, "tensorboardX", None)  # force the fallback writer
+    with MetricsLogger(tmp_path / "m.jsonl", tensorboard=True) as log:
+        assert log.tensorboard_enabled
+        log.log(1, {"loss": 2.0}, phase="il")
+        log.log(2, {"loss": 1.0, "sr": 0.5}, phase="il")
+    scalars = _read_scalars(tmp_path / "tensorboard")
+    assert scalars["il/loss"] == [(1, 2.0), (2, 1.0)]
+    assert scalars["il/sr"] == [(2, 0.5)]
+
+
+def test_progress_disabled_off_tty_keeps_counts_and_smooths_sr():
+    stream = io.StringIO()
+    with Progress(total=100, initial=10, file=stream, window=2) as bar:
+        assert bar.disabled
+        bar.update(5, loss=2.0, sr=1.0)
+        bar.update(5, loss=1.0, sr=0.0, reward=jnp.asarray(0.5))
+        bar.update(5, sr=0.0)
+    assert bar.n == 25
+    assert bar.postfix["loss"] == 1.0  # latest
+    assert bar.postfix["reward"] == 0.5
+    assert bar.postfix["sr"] == 0.0  # mean of the last two SR values (0.0, 0.0)
+    assert stream.getvalue() == ""
+    with pytest.raises(ValueError, match="window"):
+        Progress(total=1, window=0, file=stream)
+
+
+def test_progress_enabled_shows_postfix():
+    stream = io.StringIO()
+    with Progress(total=10, desc="IL", file=stream, disable=False, window=3) as bar:
+        bar.update(2, loss=1.23456, sr=1.0)
+        bar.update(2, loss=1.0, sr=0.0)
+        assert bar.postfix["sr"] == pytest.approx(0.5)
+    text = stream.getvalue()
+    assert "IL" in text and "4/10" in text and "loss=1" in text and "sr=0.5" in text
+    with Progress(total=1, disable=True, file=stream) as hidden:
+        assert hidden.disabled
+
+
+def test_format_table_aligns():
+    rows = [{"split": "val_seen", "SR": 0.5123, "n": 10},
+            {"split": "val_unseen", "SR": math.nan, "note": "x"}]
+    assert format_table(rows, ["split", "SR", "n"], headers={"n": "#"}) == "\n".join([
+        "split      |    SR |  #",
+        "-----------+-------+---",
+        "val_seen   | 0.512 | 10",
+        "val_unseen |   nan |  -",
+    ])
+    assert format_table(rows, title="T", float_format=".1%").splitlines()[0:2] == [
+        "T", "split      |    SR |  n | note"]
+    assert format_table(rows, float_format=".1%").splitlines()[2] == "val_seen   | 51.2% | 10 | -"
+    assert format_table([], ["a", "bb"]) == "a | bb\n--+---"
+    with pytest.raises(ValueError, match="at least one column"):
+        format_table([])
+
+
+def test_json_safe():
+    assert json_safe({"a": (1, np.arange(2)), 3: np.float64(math.inf), "b": None, "c": True}) == {
+        "a": [1, [0, 1]], "3": "inf", "b": None, "c": True}
+    assert json_safe(jnp.asarray([math.nan, 1.0])) == ["nan", 1.0]
+    with pytest.raises(TypeError, match="cannot write a object"):
+        json_safe(object())
