@@ -1,8 +1,9 @@
 """Matterport3D navigation graphs as padded tensors (host side).
 
-A connectivity file (`<scan>_connectivity.json`, Matterport3DSimulator release) lists viewpoints with a
-4x4 pose, an `included` flag and an `unobstructed` row of navigable edges. `load_graph` keeps the
-included viewpoints, makes the edges symmetric, and precomputes everything a jitted environment or
+A connectivity file (`<scan>_connectivity.json`, Matterport3DSimulator release) lists viewpoints
+with a 4x4 pose, an `included` flag and an `unobstructed` row of navigable edges. `load_graph`
+keeps the included viewpoints, makes the edges symmetric, and precomputes everything a jitted
+environment or
 metric needs: geodesic distances, next hops on shortest paths, and per-edge headings in the R2R
 convention (heading 0 faces +y and grows turning right, `atan2(dx, dy)`).
 
@@ -306,7 +307,7 @@ def stack_graphs(graphs: Iterable[NavGraph]) -> GraphSet:
 
 def load_graphs(connectivity_dir: str | os.PathLike,
                 scans: Iterable[str] | None = None) -> GraphSet:
-    """Loads `<scan>_connectivity.json` files of a folder (all, or the named scans, in that order)."""
+    """Loads the `<scan>_connectivity.json` files of a folder (all, or the named scans in order)."""
     root = Path(connectivity_dir)
     if not root.is_dir():
         raise GraphError(f"{root}: connectivity folder not found")
@@ -319,7 +320,7 @@ def load_graphs(connectivity_dir: str | os.PathLike,
 
 
 def to_networkx(graph: NavGraph):
-    """The graph as a `networkx.Graph` on node indices with `weight` edge lengths (for reference code)."""
+    """The graph as a `networkx.Graph` on node indices with `weight` edge lengths (tests)."""
     import networkx as nx
 
     g = nx.Graph()
