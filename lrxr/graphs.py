@@ -3,9 +3,8 @@
 A connectivity file (`<scan>_connectivity.json`, Matterport3DSimulator release) lists viewpoints
 with a 4x4 pose, an `included` flag and an `unobstructed` row of navigable edges. `load_graph`
 keeps the included viewpoints, makes the edges symmetric, and precomputes everything a jitted
-environment or
-metric needs: geodesic distances, next hops on shortest paths, and per-edge headings in the R2R
-convention (heading 0 faces +y and grows turning right, `atan2(dx, dy)`).
+environment or metric needs: geodesic distances, next hops on shortest paths, and per-edge
+headings in the R2R convention (heading 0 faces +y and grows turning right, `atan2(dx, dy)`).
 
 `load_graphs` stacks many scans on a leading axis padded to common sizes, so jitted code can index
 any episode's graph by its scan index.
