@@ -1,0 +1,134 @@
+"""Batched rollouts: observe -> policy -> action -> step, as one `lax.scan` over steps.
+
+The one rollout that evaluation and training share. A policy is a `Policy` of pure unbatched
+functions with explicit parameters (see `Policy`); the rollout vmaps them over the batch, runs
+the teacher alongside, and records per-step logits, actions, teacher actions and the live mask,
+so imitation and REINFORCE losses are functions of its output.
+"""
+
+from __future__ import annotations
+
+import functools
+from collections.abc import Callable
+from typing import Any, Literal, NamedTuple
+
+import jax
+import jax.numpy as jnp
+
+from lrxr import env
+
+ActionMode = Literal["greedy", "sample", "teacher", "mixed"]
+"""How actions are chosen: argmax (evaluation), sampled from the policy (RL and student forcing),
+the teacher's (teacher forcing), or the teacher's with probability `teacher_probability` and
+sampled otherwise (the mix of the two)."""
+
+
+def _keep_state(params, policy_state, observation, action):
+    del params, observation, action
+    return policy_state
+
+
+class Policy(NamedTuple):
+    """A navigation policy as pure, unbatched functions with explicit parameters.
+
+    Attributes:
+      start: `(params, tokens [T] int32, length [] int32, key) -> policy_state`, any pytree
+        (the key drives e.g. encoder dropout in training; deterministic policies ignore it).
+      act: `(params, policy_state, observation, key) -> (policy_state, logits [K + 1])`; masked
+        candidates must get `-inf` (or a very negative) logit.
+      update: `(params, policy_state, observation, action [] int32) -> policy_state`, told the
+        action that was actually taken (e.g. to feed its feature back); identity by default.
+    """
+
+    start: Callable[..., Any]
+    act: Callable[..., tuple[Any, jax.Array]]
+    update: Callable[..., Any] = _keep_state
+
+
+class StepRecord(NamedTuple):
+    """What the scan emits per step; the rollout returns them stacked as `[S, B, ...]`."""
+
+    logits: jax.Array  # [S, B, K + 1] float32
+    action: jax.Array  # [S, B] int32, the action taken
+    teacher_action: jax.Array  # [S, B] int32
+    candidate_mask: jax.Array  # [S, B, K + 1] bool
+    live: jax.Array  # [S, B] bool, the episode had not finished before this step
+
+
+def choose_action(key, logits, teacher, *, mode: ActionMode, teacher_probability: float = 0.5):
+    """Picks one action per row of `logits` [B, K + 1] (teacher [B]) according to `mode`."""
+    if mode == "greedy":
+        return jnp.argmax(logits, axis=-1).astype(jnp.int32)
+    if mode == "teacher":
+        return teacher.astype(jnp.int32)
+    key_sample, key_mix = jax.random.split(key)
+    sampled = jax.random.categorical(key_sample, logits, axis=-1).astype(jnp.int32)
+    if mode == "sample":
+        return sampled
+    if mode == "mixed":
+        use_teacher = jax.random.bernoulli(key_mix, teacher_probability, teacher.shape)
+        return jnp.where(use_teacher, teacher, sampled).astype(jnp.int32)
+    raise ValueError(f"unknown action mode {mode!r}")
+
+
+def start_batch(policy: Policy, params, tokens, length, key):
+    """`policy.start` over a batch (tokens [B, T], length [B]) with one key per episode."""
+    keys = jax.random.split(key, tokens.shape[0])
+    return jax.vmap(policy.start, in_axes=(None, 0, 0, 0))(params, tokens, length, keys)
+
+
+def act_batch(policy: Policy, params, policy_state, observation, key):
+    """`policy.act` over a batch with one key per episode."""
+    keys = jax.random.split(key, observation.candidate_mask.shape[0])
+    return jax.vmap(policy.act, in_axes=(None, 0, 0, 0))(params, policy_state, observation, keys)
+
+
+def update_batch(policy: Policy, params, policy_state, observation, action):
+    return jax.vmap(policy.update, in_axes=(None, 0, 0, 0))(
+        params, policy_state, observation, action)
+
+
+def rollout(key, policy: Policy, params, graphs, features, batch, *, max_steps: int,
+            mode: ActionMode = "greedy", teacher: env.TeacherKind = "path",
+            teacher_probability: float = 0.5, angle_repeat: int = 32):
+    """Runs a whole batch of episodes for `max_steps` steps (finished ones freeze).
+
+    Returns:
+      `(final EnvState [B], StepRecord [max_steps, B, ...])`. Differentiable in `params` through
+      the recorded logits (the chosen actions themselves are integers).
+    """
+    key_start, key_steps = jax.random.split(key)
+    state = env.reset(graphs, batch, max_steps=max_steps)
+    policy_state = start_batch(policy, params, batch.tokens, batch.token_length, key_start)
+    stop = graphs.neighbors.shape[-1]
+
+    def one_step(carry, key_t):
+        state, policy_state = carry
+        key_act, key_choose = jax.random.split(key_t)
+        observation = env.observe(graphs, features, state, angle_repeat=angle_repeat,
+                                  teacher=teacher)
+        policy_state, logits = act_batch(policy, params, policy_state, observation, key_act)
+        action = choose_action(key_choose, logits, observation.teacher_action, mode=mode,
+                               teacher_probability=teacher_probability)
+        live = ~state.done
+        action = jnp.where(live, action, stop)
+        policy_state = update_batch(policy, params, policy_state, observation, action)
+        record = StepRecord(logits=logits, action=action,
+                            teacher_action=observation.teacher_action,
+                            candidate_mask=observation.candidate_mask, live=live)
+        return (env.step(graphs, state, action), policy_state), record
+
+    (state, _), records = jax.lax.scan(one_step, (state, policy_state),
+                                       jax.random.split(key_steps, max_steps))
+    return state, records
+
+
+@functools.partial(jax.jit, static_argnames=("policy", "max_steps", "mode", "teacher",
+                                             "angle_repeat"))
+def jit_rollout(key, policy: Policy, params, graphs, features, batch, *, max_steps: int,
+                mode: ActionMode = "greedy", teacher: env.TeacherKind = "path",
+                teacher_probability: float = 0.5, angle_repeat: int = 32):
+    """`rollout` under `jax.jit` (the policy's functions are static: one compile per policy)."""
+    return rollout(key, policy, params, graphs, features, batch, max_steps=max_steps, mode=mode,
+                   teacher=teacher, teacher_probability=teacher_probability,
+                   angle_repeat=angle_repeat)
