@@ -1,0 +1,88 @@
+"""The R2R panorama discretisation: 36 views, view indices and angle features.
+
+Matterport3D panoramas in R2R are sampled at 12 headings x 3 elevations, 30 degrees apart
+(Anderson et al., CVPR 2018). View `v = 12 * e + h` looks at absolute heading `h * 30deg`
+(R2R convention: heading 0 faces +y and grows turning right, `atan2(dx, dy)`) and elevation
+`(e - 1) * 30deg`, so `e = 0` looks down 30 degrees, `e = 1` straight ahead, `e = 2` up 30 degrees.
+"""
+
+from __future__ import annotations
+
+import math
+
+import jax
+import jax.numpy as jnp
+import numpy as np
+
+NUM_HEADINGS = 12
+NUM_ELEVATIONS = 3
+NUM_VIEWS = NUM_HEADINGS * NUM_ELEVATIONS
+"""`V`: views per panorama."""
+
+VIEW_ANGLE = math.pi / 6
+"""30 degrees between neighbouring views, in heading and in elevation."""
+
+
+def _view_index(heading, elevation, xp):
+    """`view_index` for NumPy (`xp=np`) or JAX (`xp=jnp`) arrays."""
+    h = xp.mod(xp.floor(heading / VIEW_ANGLE + 0.5), NUM_HEADINGS)
+    e = xp.clip(xp.floor(elevation / VIEW_ANGLE + 0.5) + 1, 0, NUM_ELEVATIONS - 1)
+    return (NUM_HEADINGS * e + h).astype(xp.int32)
+
+
+def view_index(heading: jax.Array, elevation: jax.Array) -> jax.Array:
+    """The panorama view nearest to an absolute direction.
+
+    Heading bucket `h = round(heading / 30deg) mod 12` (so each view covers +-15 degrees of
+    heading; any real heading, negative or beyond 2pi, is accepted), elevation bucket
+    `e = clip(round(elevation / 30deg) + 1, 0, 2)` (below -15 degrees -> 0, above +15 -> 2).
+    Halves round up. Jittable and elementwise (broadcasts).
+
+    Args:
+      heading: `[...]` radians, R2R convention (0 faces +y, increasing turning right).
+      elevation: `[...]` radians, positive up.
+
+    Returns:
+      `[...]` int32 view indices `12 * e + h` in `[0, 36)`.
+    """
+    heading = jnp.asarray(heading, jnp.float32)
+    elevation = jnp.asarray(elevation, jnp.float32)
+    return _view_index(heading, elevation, jnp)
+
+
+def panorama_angles() -> tuple[np.ndarray, np.ndarray]:
+    """Absolute heading and elevation of each of the 36 views.
+
+    Returns:
+      `(heading [V], elevation [V])` float32 radians, `heading[v] = (v % 12) * 30deg`,
+      `elevation[v] = (v // 12 - 1) * 30deg`; `view_index(*panorama_angles()) == arange(36)`.
+    """
+    v = np.arange(NUM_VIEWS)
+    heading = (v % NUM_HEADINGS) * VIEW_ANGLE
+    elevation = (v // NUM_HEADINGS - 1) * VIEW_ANGLE
+    return heading.astype(np.float32), elevation.astype(np.float32)
+
+
+def angle_features(heading: jax.Array, elevation: jax.Array, *, repeat: int = 32) -> jax.Array:
+    """Sin / cos angle features of (usually relative) directions, tiled `repeat` times.
+
+    The layout is that of R2R-EnvDrop's `angle_feature` (Tan et al., NAACL 2019) and most VLN
+    code after it: `[sin h, cos h, sin e, cos e]` repeated `repeat` times (interleaved), 128
+    values for the default `repeat=32`. Jittable; heading and elevation broadcast against each
+    other.
+
+    Args:
+      heading: `[...]` radians.
+      elevation: `[...]` radians.
+      repeat: how many copies of the 4 values (keyword-only, static).
+
+    Returns:
+      `[..., 4 * repeat]` float32.
+    """
+    if repeat < 1:
+        raise ValueError(f"repeat must be >= 1, got {repeat}")
+    heading, elevation = jnp.broadcast_arrays(jnp.asarray(heading, jnp.float32),
+                                              jnp.asarray(elevation, jnp.float32))
+    base = jnp.stack([jnp.sin(heading), jnp.cos(heading),
+                      jnp.sin(elevation), jnp.cos(elevation)], axis=-1)  # [..., 4]
+    return jnp.tile(base, (1,) * heading.ndim + (repeat,))
