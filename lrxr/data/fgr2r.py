@@ -1,0 +1,144 @@
+"""Fine-Grained R2R (Hong et al., "Sub-Instruction Aware Vision-and-Language Navigation",
+EMNLP 2020) episodes: `FGR2R_<split>.json`.
+
+Each record is an R2R record plus
+  - `new_instructions`: a string holding a Python literal; per instruction, a list of
+    sub-instructions, each a list of (lemmatised, lower-case) tokens. It is parsed with
+    `ast.literal_eval`, which accepts literals only and never runs code.
+  - `chunk_view`: per instruction, one `[start, end]` range per sub-instruction, 1-based and
+    inclusive, into `path`. Consecutive chunks share their end / start viewpoint; a chunk may be
+    a single viewpoint (`[5, 5]`: a sub-instruction that only turns or stops).
+
+Each instruction becomes one `Episode` (id `f"{path_id}_{k}"`, `source="fgr2r"`) whose
+`instruction` is the original R2R text, `sub_instructions` the token lists joined by single
+spaces and `sub_paths` the chunks cut from `path`.
+
+The annotations are aligned with `instructions` by position. The real val_seen file has one
+path (path_id 757) with four R2R instructions but fine-grained annotations for only the first
+three; such trailing instructions load as complete-only episodes (`sub_instructions=None`),
+the same as R2R. Annotations for more instructions than exist, or `new_instructions` and
+`chunk_view` of different lengths, are `count_mismatch` errors.
+"""
+
+from __future__ import annotations
+
+import ast
+import os
+
+from lrxr.data.episode import DataError, Episode
+from lrxr.data.r2r import R2RRecord, instruction_text, parse_r2r_record, split_from_filename
+from lrxr.data.validation import (
+    ErrorPolicy,
+    PathChecker,
+    check_structure,
+    read_json_list,
+)
+
+_FIELDS = {"instruction": "instructions", "sub_instructions": "new_instructions",
+           "sub_paths": "chunk_view"}
+
+
+def _parse_annotations(record: R2RRecord) -> tuple[list, list]:
+    """The record-level `new_instructions` literal and `chunk_view` list, length-checked."""
+    reader = record.reader
+    literal = reader.text("new_instructions")
+    try:
+        new_instructions = ast.literal_eval(literal)
+    except SyntaxError as e:
+        raise reader.error("new_instructions", f"not a Python literal ({e.msg})",
+                           "malformed_literal") from None
+    except (ValueError, TypeError, MemoryError, RecursionError) as e:
+        raise reader.error("new_instructions", "not a Python literal (it holds something "
+                           f"other than literals: {type(e).__name__})",
+                           "malformed_literal") from None
+    if not isinstance(new_instructions, list):
+        raise reader.error("new_instructions", "expected a list literal (one entry per "
+                           f"instruction), got {type(new_instructions).__name__}", "wrong_type")
+    chunk_view = reader.items("chunk_view")
+    if len(new_instructions) != len(chunk_view):
+        raise reader.error("chunk_view", f"{len(chunk_view)} chunk_view entries but "
+                           f"{len(new_instructions)} new_instructions entries", "count_mismatch")
+    if len(new_instructions) > len(record.instructions):
+        raise reader.error("new_instructions", f"{len(new_instructions)} annotated instructions "
+                           f"but only {len(record.instructions)} instructions", "count_mismatch")
+    return new_instructions, chunk_view
+
+
+def _sub_annotations(record: R2RRecord, k: int, tokens, chunks, *, file: str):
+    """Sub-instruction texts and sub-paths of instruction k (raises `DataError`)."""
+    def error(field, reason, code):
+        return DataError(reason, file=file, record=f"{record.path_id}_{k}", field=field,
+                         code=code)
+
+    if not isinstance(tokens, list) or not all(
+            isinstance(sub, list) and all(isinstance(t, str) for t in sub) for sub in tokens):
+        raise error("new_instructions", f"new_instructions[{k}] must be a list of token lists",
+                    "wrong_type")
+    if not isinstance(chunks, list):
+        raise error("chunk_view", f"chunk_view[{k}] must be a list of [start, end] ranges",
+                    "wrong_type")
+    if len(tokens) != len(chunks):
+        raise error("chunk_view", f"{len(tokens)} sub-instructions but {len(chunks)} chunks",
+                    "count_mismatch")
+    n = len(record.path)
+    sub_paths = []
+    for i, chunk in enumerate(chunks):
+        if (not isinstance(chunk, list) or len(chunk) != 2
+                or not all(isinstance(c, int) and not isinstance(c, bool) for c in chunk)):
+            raise error("chunk_view", f"chunk_view[{k}][{i}] must be an integer pair "
+                        f"[start, end], got {chunk!r}", "wrong_type")
+        start, end = chunk
+        if not 1 <= start <= end <= n:
+            raise error("chunk_view", f"chunk_view[{k}][{i}] = {chunk} is not a 1-based "
+                        f"inclusive range into a path of {n} viewpoints", "bad_value")
+        sub_paths.append(record.path[start - 1:end])
+    texts = tuple(" ".join(sub) for sub in tokens)
+    return texts, tuple(sub_paths)
+
+
+def load_fgr2r(path: str | os.PathLike, graphs=None, errors: str = "raise",
+               report: list | None = None, *, split: str | None = None) -> list[Episode]:
+    """Loads `FGR2R_<split>.json` into one `Episode` per instruction, with sub-annotations.
+
+    Args:
+      path: the JSON file.
+      graphs: optional `lrxr.graphs.GraphSet` to validate scans, viewpoints and edges against.
+      errors: `"raise"` or `"skip"` (see `lrxr.data.validation`).
+      report: optional list receiving a `SkippedRecord` per skipped record or instruction.
+      split: the split name; by default read from the file name `FGR2R_<split>.json`.
+
+    Returns:
+      Episodes in file order (`source="fgr2r"`, `kind="complete"`); see the module docstring
+      for instructions without fine-grained annotations.
+    """
+    file = str(path)
+    split = split if split is not None else split_from_filename(path)
+    policy = ErrorPolicy(errors, report, file)
+    checker = PathChecker(graphs) if graphs is not None else None
+    seen: set[int] = set()
+    episodes = []
+    for index, raw in enumerate(read_json_list(path)):
+        try:
+            record = parse_r2r_record(raw, index, file=file, seen=seen, checker=checker)
+            new_instructions, chunk_view = _parse_annotations(record)
+        except DataError as e:
+            policy.fail(e)
+            continue
+        for k in range(len(record.instructions)):
+            try:
+                subs = sub_paths = None
+                if k < len(new_instructions):
+                    subs, sub_paths = _sub_annotations(record, k, new_instructions[k],
+                                                       chunk_view[k], file=file)
+                episode = Episode(
+                    instruction_id=f"{record.path_id}_{k}", path_id=record.path_id,
+                    scan=record.scan, path=record.path, heading=record.heading,
+                    instruction=instruction_text(record, k), sub_instructions=subs,
+                    sub_paths=sub_paths, split=split, source="fgr2r", kind="complete")
+                check_structure(episode, file=file, fields=_FIELDS)
+            except DataError as e:
+                policy.fail(e)
+                continue
+            episodes.append(episode)
+    policy.finish()
+    return episodes

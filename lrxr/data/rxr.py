@@ -1,0 +1,151 @@
+"""Room-Across-Room (Ku et al., EMNLP 2020) guide annotations: `rxr_<split>_guide.jsonl[.gz]`.
+
+JSON Lines, optionally gzipped (detected by the gzip magic bytes or a `.gz` name), one guide
+record per line:
+`{split, instruction_id, annotator_id, language, path_id, scan, path, heading, instruction,
+timed_instruction, edit_distance}`. The fields an `Episode` needs (`split`, `instruction_id`,
+`language`, `path_id`, `scan`, `path`, `heading`, `instruction`) are required; `annotator_id`
+(integer), `timed_instruction` (list) and `edit_distance` (number or null) are type-checked when
+present. Each record is one `Episode` with id `str(instruction_id)`.
+
+RxR is multilingual (`en-IN`, `en-US`, `hi-IN`, `te-IN`); `languages=EN_RXR` keeps the English
+part, "en-RxR", as used for Landmark-RxR.
+"""
+
+from __future__ import annotations
+
+import os
+from collections.abc import Iterable
+
+from lrxr.data.episode import DataError, Episode
+from lrxr.data.validation import (
+    ErrorPolicy,
+    FieldReader,
+    PathChecker,
+    check_structure,
+    iter_jsonl,
+    record_label,
+)
+
+EN_RXR = ("en-IN", "en-US")
+"""The languages of en-RxR, the English part of RxR."""
+
+
+def language_filter(languages: str | Iterable[str] | None) -> frozenset[str] | None:
+    """`languages` as a set (None keeps every language); a lone string is one language."""
+    if languages is None:
+        return None
+    if isinstance(languages, str):
+        return frozenset([languages])
+    chosen = frozenset(languages)
+    if not chosen or not all(isinstance(x, str) for x in chosen):
+        raise ValueError(f"languages must be None, a string or strings, got {languages!r}")
+    return chosen
+
+
+def skipped_by_language(raw: object, chosen: frozenset[str] | None) -> bool:
+    """Whether a record is filtered out by language (never for an unreadable language)."""
+    if chosen is None or not isinstance(raw, dict):
+        return False
+    language = raw.get("language")
+    return isinstance(language, str) and language not in chosen
+
+
+def parse_guide_record(raw: object, fallback: str, *, file: str, seen: set[str],
+                       checker: PathChecker | None, source: str = "rxr",
+                       sub_fields: bool = False) -> Episode:
+    """One RxR guide record (plus Landmark-RxR sub-fields when `sub_fields`) as an `Episode`.
+
+    Args:
+      raw: the parsed JSON record.
+      fallback: the record's name when its `instruction_id` is unreadable (`"at line 3"`).
+      file: the file name for messages.
+      seen: instruction ids met so far; a repeated one is a `duplicate_id` error.
+      checker: checks the path on the graphs when given.
+      source: `Episode.source`.
+      sub_fields: also read `sub_instructions` (list of strings) and `sub_paths` (list of
+        viewpoint-id lists) and check that they tile the path.
+
+    Raises:
+      DataError: naming the file, record and field of the first problem.
+    """
+    reader = FieldReader(raw, file=file, record=record_label(raw, "instruction_id", fallback))
+    instruction_id = reader.id("instruction_id")
+    split = reader.text("split")
+    language = reader.text("language")
+    path_id = reader.integer("path_id")
+    scan = reader.text("scan")
+    if not scan:
+        raise reader.error("scan", "empty scan id", "bad_value")
+    path = reader.viewpoints("path")
+    heading = float(reader.number("heading"))
+    instruction = reader.text("instruction")
+    reader.integer("annotator_id", required=False)
+    reader.items("timed_instruction", required=False)
+    reader.number("edit_distance", required=False, nullable=True)
+    sub_instructions = sub_paths = None
+    if sub_fields:
+        raw_subs = reader.items("sub_instructions")
+        for i, text in enumerate(raw_subs):
+            if not isinstance(text, str):
+                raise reader.error("sub_instructions", f"sub_instructions[{i}] must be a "
+                                   f"string, got {type(text).__name__}", "wrong_type")
+        raw_paths = reader.items("sub_paths")
+        for i, sub in enumerate(raw_paths):
+            if not isinstance(sub, list) or not all(isinstance(v, str) and v for v in sub):
+                raise reader.error("sub_paths", f"sub_paths[{i}] must be a list of "
+                                   "viewpoint-id strings", "wrong_type")
+        sub_instructions = tuple(raw_subs)
+        sub_paths = tuple(tuple(sub) for sub in raw_paths)
+    if instruction_id in seen:
+        raise reader.error("instruction_id", f"duplicate instruction_id {instruction_id}",
+                           "duplicate_id")
+    seen.add(instruction_id)
+    episode = Episode(instruction_id=instruction_id, path_id=path_id, scan=scan, path=path,
+                      heading=heading, instruction=instruction, sub_instructions=sub_instructions,
+                      sub_paths=sub_paths, split=split, source=source, kind="complete",
+                      language=language)
+    check_structure(episode, file=file)
+    if checker is not None:
+        checker.check(scan, path, file=file, record=instruction_id)
+    return episode
+
+
+def load_rxr(path: str | os.PathLike, graphs=None, errors: str = "raise",
+             report: list | None = None, *,
+             languages: str | Iterable[str] | None = None) -> list[Episode]:
+    """Loads an RxR guide file (`rxr_<split>_guide.jsonl` or `.jsonl.gz`).
+
+    Args:
+      path: the JSON Lines file, plain or gzipped.
+      graphs: optional `lrxr.graphs.GraphSet` to validate scans, viewpoints and edges against.
+      errors: `"raise"` or `"skip"` (see `lrxr.data.validation`); a malformed line is a
+        skippable record, a corrupt gzip stream always raises.
+      report: optional list receiving a `SkippedRecord` per skipped record.
+      languages: keep only these languages (a string or strings); None keeps all. en-RxR is
+        `EN_RXR = ("en-IN", "en-US")`. Filtered-out records are not validated.
+
+    Returns:
+      Episodes in file order (`source="rxr"`, `kind="complete"`, split from each record).
+    """
+    file = str(path)
+    chosen = language_filter(languages)
+    policy = ErrorPolicy(errors, report, file)
+    checker = PathChecker(graphs) if graphs is not None else None
+    seen: set[str] = set()
+    episodes = []
+    for line, raw in iter_jsonl(path):
+        if isinstance(raw, DataError):
+            policy.fail(raw)
+            continue
+        if skipped_by_language(raw, chosen):
+            continue
+        try:
+            episode = parse_guide_record(raw, f"at line {line}", file=file, seen=seen,
+                                         checker=checker)
+        except DataError as e:
+            policy.fail(e)
+            continue
+        episodes.append(episode)
+    policy.finish()
+    return episodes
