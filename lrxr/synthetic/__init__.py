@@ -1,0 +1,64 @@
+"""The synthetic Landmark world: procedurally generated houses, features and landmark episodes.
+
+A new user without Matterport3D data can run the whole lrxr pipeline on it, and every test can
+use realistic data the project makes itself. `generate_world()` writes (or reuses from the cache)
+a world in the real file formats, so the same loaders read it as read real data::
+
+    from lrxr.synthetic import WorldConfig, WorldFiles, generate_world
+    files = WorldFiles(generate_world(config=WorldConfig()))
+    files.connectivity_dir, files.landmark_rxr("train"), files.r2r("val_unseen"), files.features
+
+Modules: `layout` (rooms, doors, viewpoints, edges, stairs), `objects` (named objects), `features`
+(synthetic panoramic features), `instructions` (templated sub-instructions), `episodes` (reference
+paths, landmark segmentation), `world` (config, generation, files, cache).
+"""
+
+from lrxr.synthetic.episodes import SyntheticEpisode
+from lrxr.synthetic.features import CONCEPTS, NUM_VIEWS, concept_index, view_angles
+from lrxr.synthetic.layout import ROOM_TYPES, Door, Layout, Room
+from lrxr.synthetic.objects import OBJECT_NAMES, OBJECTS_BY_ROOM, PlacedObject
+from lrxr.synthetic.world import (
+    MANIFEST,
+    SPLITS,
+    VERSION,
+    House,
+    World,
+    WorldConfig,
+    WorldFiles,
+    build_world,
+    default_world_dir,
+    generate_world,
+    load_manifest,
+    manifest,
+    summary,
+    write_world,
+)
+
+__all__ = [
+    "CONCEPTS",
+    "MANIFEST",
+    "NUM_VIEWS",
+    "OBJECTS_BY_ROOM",
+    "OBJECT_NAMES",
+    "ROOM_TYPES",
+    "SPLITS",
+    "VERSION",
+    "Door",
+    "House",
+    "Layout",
+    "PlacedObject",
+    "Room",
+    "SyntheticEpisode",
+    "World",
+    "WorldConfig",
+    "WorldFiles",
+    "build_world",
+    "concept_index",
+    "default_world_dir",
+    "generate_world",
+    "load_manifest",
+    "manifest",
+    "summary",
+    "view_angles",
+    "write_world",
+]

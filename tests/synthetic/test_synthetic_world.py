@@ -1,0 +1,185 @@
+"""The written synthetic world: real formats through the real loaders, determinism, the cache."""
+
+from __future__ import annotations
+
+import json
+import time
+from pathlib import Path
+
+import h5py
+import numpy as np
+import pytest
+
+import lrxr.synthetic.world as world_module
+from lrxr.synthetic import (
+    MANIFEST,
+    SPLITS,
+    WorldConfig,
+    WorldFiles,
+    build_world,
+    default_world_dir,
+    generate_world,
+    load_manifest,
+)
+
+
+@pytest.fixture(scope="module")
+def tiny_dir(tmp_path_factory) -> Path:
+    return generate_world(tmp_path_factory.mktemp("worlds") / "tiny", WorldConfig.tiny())
+
+
+def _file_bytes(root: Path) -> dict[str, bytes]:
+    return {str(p.relative_to(root)): p.read_bytes() for p in sorted(root.rglob("*"))
+            if p.is_file()}
+
+
+def test_tiny_world_generates_fast(tmp_path):
+    start = time.perf_counter()
+    generate_world(tmp_path / "w", WorldConfig.tiny(seed=5))
+    assert time.perf_counter() - start < 2.0
+
+
+def test_same_seed_same_bytes_other_seed_differs(tmp_path, tiny_dir):
+    again = generate_world(tmp_path / "again", WorldConfig.tiny())
+    a, b = _file_bytes(tiny_dir), _file_bytes(again)
+    assert a.keys() == b.keys()
+    for name in a:
+        assert a[name] == b[name], name
+    other = _file_bytes(generate_world(tmp_path / "other", WorldConfig.tiny(seed=1)))
+    assert other[MANIFEST] != a[MANIFEST]
+    assert other["features.hdf5"] != a["features.hdf5"]
+    assert other["LandmarkRxR_train.json"] != a["LandmarkRxR_train.json"]
+
+
+def test_files_pass_the_real_loaders(tiny_dir):
+    from lrxr.data import load_landmark_rxr, load_r2r, validate_episodes
+    from lrxr.features import Hdf5Features, load_hdf5
+    from lrxr.graphs import load_graph, load_graphs
+
+    files = WorldFiles(tiny_dir)
+    manifest = load_manifest(tiny_dir)
+    scans = (files.connectivity_dir / "scans.txt").read_text().split()
+    assert scans == list(manifest["houses"])
+    graphs = load_graphs(files.connectivity_dir)
+    assert sorted(graphs.scans) == sorted(scans)
+    world = build_world(WorldConfig.tiny())
+    for house in world.houses:
+        g = load_graph(files.connectivity_dir / f"{house.scan}_connectivity.json")
+        assert g.viewpoint_ids == house.layout.viewpoint_ids
+        np.testing.assert_allclose(g.positions, house.layout.positions, atol=1e-5)
+        assert int(g.neighbor_count.sum()) == 2 * len(house.layout.edges)
+        assert np.isfinite(g.distances).all()  # connected
+    for split in SPLITS:
+        episodes = load_landmark_rxr(files.landmark_rxr(split), graphs=graphs)
+        assert len(episodes) == manifest["counts"]["episodes"][split]
+        assert validate_episodes(episodes, graphs) == episodes
+        for e in episodes:
+            assert e.split == split and e.language == "en-US"
+            assert e.sub_paths is not None and len(e.sub_paths) == len(e.sub_instructions)
+            assert e.instruction == " ".join(e.sub_instructions)
+        r2r = load_r2r(files.r2r(split), graphs=graphs)
+        assert len(r2r) == world.config.r2r_instructions * len(episodes)
+        assert {e.path for e in r2r} == {e.path for e in episodes}
+    table = load_hdf5(files.features, graphs)
+    assert table.features.shape[1:] == (36, world.config.feature_size)
+    provided = Hdf5Features(files.features, dtype=np.float32)(graphs)
+    np.testing.assert_array_equal(provided.features, table.features)
+    house = world.houses[0]
+    s = graphs.scan_index(house.scan)
+    np.testing.assert_array_equal(table.features[table.row_index[s, 3]], house.features[3])
+
+
+def test_file_formats(tiny_dir):
+    files = WorldFiles(tiny_dir)
+    manifest = load_manifest(tiny_dir)
+    scan = next(iter(manifest["houses"]))
+    records = json.loads((files.connectivity_dir / f"{scan}_connectivity.json").read_text())
+    n = len(records)
+    for r in records:
+        assert set(r) == {"image_id", "pose", "included", "visible", "unobstructed", "height"}
+        assert len(r["image_id"]) == 32 and len(r["pose"]) == 16
+        assert len(r["visible"]) == len(r["unobstructed"]) == n
+        assert r["pose"][12:] == [0.0, 0.0, 0.0, 1.0]
+        assert r["pose"][11] == pytest.approx(r["height"], abs=0.05) or r["pose"][11] > 0.5
+    unobstructed = np.array([r["unobstructed"] for r in records])
+    visible = np.array([r["visible"] for r in records])
+    assert (unobstructed == unobstructed.T).all()
+    assert not (unobstructed & ~visible).any()  # navigable implies visible
+    record = json.loads(files.landmark_rxr("train").read_text())[0]
+    assert set(record) == {"split", "instruction_id", "annotator_id", "language", "path_id",
+                           "scan", "path", "heading", "instruction", "timed_instruction",
+                           "edit_distance", "sub_instructions", "sub_paths"}
+    r2r = json.loads(files.r2r("val_seen").read_text())[0]
+    assert set(r2r) == {"distance", "scan", "path_id", "path", "heading", "instructions"}
+    assert len(r2r["instructions"]) == 3
+    with h5py.File(files.features) as f:
+        key = next(iter(f))
+        assert f[key].shape == (36, 64) and f[key].dtype == np.float32
+        assert key.split("_", 1)[0] in manifest["houses"]
+    assert manifest["config"] == WorldConfig.tiny().to_dict()
+    assert manifest["config_hash"] == WorldConfig.tiny().hash()
+    house = manifest["houses"][scan]
+    assert len(house["viewpoints"]) == n
+    named = [v["object"] for v in house["viewpoints"].values() if v["object"]]
+    assert sorted(named) == sorted(o["name"] for o in house["objects"])
+
+
+def test_cache_reuses_matching_world(tmp_path, monkeypatch):
+    out = generate_world(tmp_path / "w", WorldConfig.tiny())
+    before = _file_bytes(out)
+
+    def fail(config):
+        raise AssertionError("a matching world must be reused, not rebuilt")
+
+    monkeypatch.setattr(world_module, "build_world", fail)
+    assert generate_world(out, WorldConfig.tiny()) == out
+    monkeypatch.undo()
+    # Another config regenerates in place; overwrite=True rebuilds even a matching world.
+    generate_world(out, WorldConfig.tiny(seed=3))
+    assert load_manifest(out)["seed"] == 3
+    assert generate_world(out, WorldConfig.tiny(), overwrite=True) == out
+    assert _file_bytes(out) == before
+    # A world with a file missing is not a match.
+    (out / "R2R_val_seen.json").unlink()
+    generate_world(out, WorldConfig.tiny())
+    assert (out / "R2R_val_seen.json").exists()
+
+
+def test_crash_leaves_no_half_world(tmp_path, monkeypatch):
+    def crash(world, out_dir):
+        (Path(out_dir) / "connectivity").mkdir(parents=True)
+        (Path(out_dir) / "connectivity" / "half.json").write_text("[")
+        raise RuntimeError("disk full")
+
+    monkeypatch.setattr(world_module, "write_world", crash)
+    with pytest.raises(RuntimeError, match="disk full"):
+        generate_world(tmp_path / "w", WorldConfig.tiny())
+    assert list(tmp_path.iterdir()) == []
+
+
+def test_refuses_to_replace_a_foreign_folder(tmp_path):
+    foreign = tmp_path / "mine"
+    foreign.mkdir()
+    (foreign / "notes.txt").write_text("keep me")
+    with pytest.raises(FileExistsError, match="not a synthetic world"):
+        generate_world(foreign, WorldConfig.tiny())
+    assert (foreign / "notes.txt").read_text() == "keep me"
+
+
+def test_default_dir_and_config(monkeypatch, tmp_path):
+    monkeypatch.setenv("LRXR_CACHE_DIR", str(tmp_path))
+    config = WorldConfig.tiny()
+    assert default_world_dir(config) == tmp_path / "worlds" / config.hash()
+    assert WorldConfig.from_dict(config.to_dict()) == config
+    assert WorldConfig().hash() != config.hash()
+    assert WorldConfig(seed=1).hash() != WorldConfig().hash()
+    with pytest.raises(ValueError, match="train_houses"):
+        WorldConfig(train_houses=0)
+    with pytest.raises(ValueError, match="path_edges"):
+        WorldConfig(path_edges=(6, 4))
+    with pytest.raises(ValueError, match="feature_size"):
+        WorldConfig(feature_size=16)
+    with pytest.raises(ValueError, match="unknown WorldConfig fields"):
+        WorldConfig.from_dict({"seeds": 1})
+    with pytest.raises(FileNotFoundError, match="no world manifest"):
+        load_manifest(tmp_path)
