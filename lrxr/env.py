@@ -18,6 +18,7 @@ from typing import Literal
 
 import jax
 import jax.numpy as jnp
+import numpy as np
 from flax import struct
 
 from lrxr import features as features_lib
@@ -214,6 +215,22 @@ def teacher_action(graphs, state: EnvState, *, kind: TeacherKind = "path") -> ja
 # ----------------------------------------------------------------------------- observe
 
 
+def _panorama_angle_features(heading: jax.Array, repeat: int) -> jax.Array:
+    """`angle_features` of the 36 views relative to `heading`, `[V, 4 * repeat]`.
+
+    Uses `sin(v - h) = sin v cos h - cos v sin h` (and the cosine twin) with the views' constant
+    sines and cosines, so a step costs two transcendentals per agent instead of 72.
+    """
+    view_heading, view_elevation = features_lib.panorama_angles()
+    sin_h, cos_h = jnp.sin(heading), jnp.cos(heading)
+    base = jnp.stack([
+        np.sin(view_heading) * cos_h - np.cos(view_heading) * sin_h,
+        np.cos(view_heading) * cos_h + np.sin(view_heading) * sin_h,
+        jnp.broadcast_to(np.sin(view_elevation), view_heading.shape),
+        jnp.broadcast_to(np.cos(view_elevation), view_heading.shape)], axis=-1)
+    return features_lib.tile_angles(base, repeat)
+
+
 def observe_episode(graphs, features, state: EnvState, *, angle_repeat: int = 32,
                     teacher: TeacherKind = "path") -> Observation:
     """One episode's observation.
@@ -231,9 +248,7 @@ def observe_episode(graphs, features, state: EnvState, *, angle_repeat: int = 32
     relative_heading = jnp.where(move_mask, wrap_angle(absolute_heading - state.heading), 0.0)
     elevation = jnp.where(move_mask, elevation, 0.0)
 
-    view_heading, view_elevation = features_lib.panorama_angles()
-    pano_angles = features_lib.angle_features(
-        wrap_angle(view_heading - state.heading), view_elevation, repeat=angle_repeat)
+    pano_angles = _panorama_angle_features(state.heading, angle_repeat)
     cand_angles = features_lib.angle_features(relative_heading, elevation, repeat=angle_repeat)
     if features is None:
         panorama = pano_angles

@@ -43,6 +43,7 @@ from lrxr.features.views import (
     VIEW_ANGLE,
     angle_features,
     panorama_angles,
+    tile_angles,
     view_index,
 )
 
@@ -76,5 +77,6 @@ __all__ = [
     "panorama_angles",
     "stack_rows",
     "table_rows",
+    "tile_angles",
     "view_index",
 ]

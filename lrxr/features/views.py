@@ -85,4 +85,15 @@ def angle_features(heading: jax.Array, elevation: jax.Array, *, repeat: int = 32
                                               jnp.asarray(elevation, jnp.float32))
     base = jnp.stack([jnp.sin(heading), jnp.cos(heading),
                       jnp.sin(elevation), jnp.cos(elevation)], axis=-1)  # [..., 4]
-    return jnp.tile(base, (1,) * heading.ndim + (repeat,))
+    return tile_angles(base, repeat)
+
+
+def tile_angles(base: jax.Array, repeat: int) -> jax.Array:
+    """Repeats `[..., 4]` angle values to the interleaved `[..., 4 * repeat]` layout."""
+    if repeat == 1:
+        return base
+    # The barrier keeps XLA from fusing the sines and cosines into the tiled output (evaluating
+    # them once per output element), and XLA:CPU writes a concatenation of copies about 7x
+    # faster than a broadcast + reshape or `jnp.tile`.
+    base = jax.lax.optimization_barrier(base)
+    return jnp.concatenate([base] * repeat, axis=-1)
