@@ -125,11 +125,17 @@ def candidate_paths(index: PathIndex, *, path_edges: tuple[int, int] = (4, 12),
 
 def segment(rng: np.random.Generator, index: PathIndex, path: tuple[int, ...], *,
             sub_paths: tuple[int, int] = (2, 4)) -> tuple[int, ...]:
-    """Landmark positions ending each sub-path: random interior landmarks, then the goal."""
+    """Landmark positions ending each sub-path: random interior landmarks, then the goal.
+
+    The number of sub-paths is drawn from `sub_paths` and raised to `ceil(edges / 5)` (within the
+    range), limited by the interior landmarks available.
+    """
     interior = index.interior_landmarks(path)
     if not interior:
         raise ValueError(f"house {index.layout.scan}: path {path} has no interior landmark")
+    # Landmark-RxR sub-paths are short: ask for about one sub-path per 5 edges at least.
     wanted = int(rng.integers(sub_paths[0], sub_paths[1] + 1))
+    wanted = min(max(wanted, math.ceil((len(path) - 1) / 5)), sub_paths[1])
     cuts = rng.choice(interior, size=min(wanted - 1, len(interior)), replace=False)
     return (*sorted(int(c) for c in cuts), len(path) - 1)
 

@@ -44,8 +44,9 @@ from lrxr.synthetic.features import (
 from lrxr.synthetic.layout import Layout, generate_layout, line_of_sight, random_scan_id
 from lrxr.synthetic.objects import PlacedObject, object_of_viewpoint, place_objects
 
-VERSION = 1
-"""Generator version; part of the config hash, so a changed generator never reuses old worlds."""
+VERSION = 2
+"""Generator version, part of the config hash: bump it whenever the generated files change, so a
+changed generator never reuses a cached world of an older one."""
 
 SPLITS = ("train", "val_seen", "val_unseen")
 MANIFEST = "world.json"
