@@ -1,0 +1,686 @@
+"""Trajectory metrics on navigation graphs: DTW, nDTW, SDTW, CLS, SR, OSR, NE, PL, SPL.
+
+Every metric compares a predicted trajectory with a reference trajectory, both given as node
+indices into one geodesic distance matrix. Each metric has an unbatched single-episode core
+(``*_single``, importable so that environment code can ``vmap`` it) and a thin public batched
+wrapper with the signature::
+
+    f(distances, prediction, prediction_length, reference, reference_length, *, threshold=3.0)
+
+Shapes:
+    distances: ``[N, N]`` float (one graph, shared by the batch) or ``[B, N, N]`` (one per
+        episode). Unreachable pairs are ``inf``.
+    prediction: ``[B, L_q]`` int node indices; positions ``>= prediction_length`` are padding
+        (``PAD = -1`` by convention, but padded values are never read, whatever they hold).
+    prediction_length: ``[B]`` int, ``1 <= length <= L_q``.
+    reference, reference_length: the same for the reference path, ``[B, L_r]`` and ``[B]``.
+
+Results are ``[B]`` float32 and never NaN for valid input (length-1 trajectories, identical
+trajectories, unreachable pairs): unreachable nodes give an infinite DTW, hence nDTW ``0``.
+
+The dynamic-time-warping recurrence runs as a wavefront over anti-diagonals: a
+``lax.scan`` of ``L_q + L_r + 1`` steps, each updating a whole anti-diagonal for the whole
+batch at once (a ``custom_vmap`` rule turns the per-episode core into one batch-last scan).
+
+References:
+    Ilharco, Jain, Ku, Ie, Baldridge. "General Evaluation for Instruction Conditioned
+    Navigation using Dynamic Time Warping", 2019 (DTW, nDTW, SDTW).
+    Jain, Magalhaes, Ku, Vaswani, Ie, Baldridge. "Stay on the Path: Instruction Fidelity in
+    Vision-and-Language Navigation", ACL 2019 (CLS).
+    Anderson et al. "On Evaluation of Embodied Navigation Agents", 2018 (SPL).
+"""
+
+from __future__ import annotations
+
+import functools
+from collections.abc import Callable
+
+import jax
+import jax.numpy as jnp
+import numpy as np
+from jax import lax
+from jax.custom_batching import custom_vmap
+
+__all__ = [
+    "DEFAULT_THRESHOLD",
+    "check_episode_arrays",
+    "cls",
+    "cls_single",
+    "dtw",
+    "dtw_single",
+    "within",
+    "navigation_error",
+    "navigation_error_single",
+    "ndtw",
+    "ndtw_single",
+    "oracle_success",
+    "oracle_success_single",
+    "path_length",
+    "path_length_single",
+    "sdtw",
+    "sdtw_single",
+    "spl",
+    "spl_single",
+    "success",
+    "success_single",
+    "weighted_dtw_single",
+]
+
+DEFAULT_THRESHOLD = 3.0
+"""Success radius ``d_th`` in metres (R2R)."""
+
+
+# --------------------------------------------------------------------------------------
+# Shared helpers
+# --------------------------------------------------------------------------------------
+
+
+def within(distance: jax.Array, threshold: float | jax.Array = DEFAULT_THRESHOLD) -> jax.Array:
+    """The one success comparison used by SR, SDTW, SPL, rewards and re-initialization.
+
+    Success is ``distance < threshold``, strictly, as in the R2R evaluation code
+    (``eval.py``: ``nav_error < error_margin``). Note that the published DTW code of
+    Ilharco et al. writes ``<=``; lrxr uses ``<`` everywhere so that all metrics agree.
+
+    Args:
+        distance: any shape, metres (``inf`` for unreachable: never a success).
+        threshold: ``d_th`` in metres.
+
+    Returns:
+        bool array of the shape of ``distance``.
+    """
+    return distance < threshold
+
+
+def _positions_mask(length: jax.Array, size: int) -> jax.Array:
+    """``[size]`` bool, True at positions ``< length``."""
+    return jnp.arange(size) < length
+
+
+def _sanitize(path: jax.Array, length: jax.Array) -> jax.Array:
+    """Replaces padded entries by node 0 so that gathers stay in bounds whatever PAD holds."""
+    return jnp.where(_positions_mask(length, path.shape[0]), path, 0)
+
+
+def _last(path: jax.Array, length: jax.Array) -> jax.Array:
+    """Last valid node of a padded ``[L]`` path."""
+    return path[jnp.clip(length - 1, 0, path.shape[0] - 1)]
+
+
+def _pair(distances: jax.Array, a: jax.Array, b: jax.Array) -> jax.Array:
+    return distances[a, b]
+
+
+# --------------------------------------------------------------------------------------
+# DTW: wavefront dynamic programme
+# --------------------------------------------------------------------------------------
+
+
+def _augmented_table(distances: jax.Array) -> jax.Array:
+    """``[..., N + 1, N + 2]`` distances with a padding node ``N`` and an outside column ``N + 1``.
+
+    ``table[N, N] = 0`` (padding against padding), every other entry of row ``N`` and column
+    ``N`` is ``inf`` (padding against a real node), and column ``N + 1`` is ``inf`` (cells
+    outside the matrix on an anti-diagonal).
+    """
+    n = distances.shape[-1]
+    lead = distances.shape[:-2]
+    table = jnp.full((*lead, n + 1, n + 2), jnp.inf, distances.dtype)
+    table = table.at[..., :n, :n].set(distances)
+    return table.at[..., n, n].set(0)
+
+
+def _wavefront(distances, prediction, prediction_length, reference, reference_length, weight):
+    """Batched DTW by anti-diagonal wavefront; every argument has a leading batch axis.
+
+    Cell ``(i, j)`` of the ``[L_q + 1, L_r + 1]`` cost matrix (0-based; one extra padded row
+    and column) lies on anti-diagonal ``t = i + j``, which needs only anti-diagonals ``t - 1``
+    (up, left) and ``t - 2`` (diagonal): one scan step updates a whole anti-diagonal for the
+    whole batch, laid out ``[L_q + 1, B]`` (batch last, so the row shift is contiguous). The
+    cell costs of a step are gathered inside the step from an augmented distance table
+    (:func:`_augmented_table`), so no ``[B, L_q, L_r]`` tensor is ever materialised.
+
+    Padded cells strictly below and right of ``(n, m)`` cost ``0`` and all other padded
+    cells ``inf``: the zero block can only be entered diagonally from cell ``(n, m)``, so the
+    last cell equals ``D[n, m]`` whatever the padded positions hold.
+
+    Args:
+        distances: ``[N, N]`` (shared) or ``[B, N, N]``.
+        prediction: ``[B, L_q]`` int. prediction_length: ``[B]``.
+        reference: ``[B, L_r]`` int. reference_length: ``[B]``.
+        weight: ``[B, L_r]`` non-negative cost multipliers of the reference positions.
+
+    Returns:
+        ``[B]`` DTW.
+    """
+    batch, lq = prediction.shape
+    lr = reference.shape[1]
+    n = distances.shape[-1]
+    dtype = distances.dtype
+    rows, cols = lq + 1, lr + 1
+    steps = rows + cols - 1
+    pad_node, outside = n, n + 1
+    table = _augmented_table(distances).reshape(-1)
+
+    row_valid = jnp.arange(rows)[:, None] < prediction_length[None, :]  # [P, B]
+    row_node = jnp.where(row_valid, jnp.pad(prediction.T, ((0, 1), (0, 0))), pad_node)
+    row_offset = row_node * (n + 2)
+    if distances.ndim == 3:
+        row_offset = row_offset + jnp.arange(batch)[None, :] * ((n + 1) * (n + 2))
+
+    col_valid = jnp.arange(cols)[:, None] < reference_length[None, :]  # [R, B]
+    col_node = jnp.where(col_valid, jnp.pad(reference.T, ((0, 1), (0, 0))), pad_node)
+    col_weight = jnp.where(col_valid, jnp.pad(weight.T, ((0, 1), (0, 0))), 1).astype(dtype)
+    # Column of cell (t, i) is j = t - i; index a reversed, outside-padded copy so that the
+    # columns of one anti-diagonal are one contiguous slice: flipped[steps - 1 - t + i].
+    margin = ((rows - 1, rows - 1), (0, 0))
+    col_node = jnp.pad(col_node, margin, constant_values=outside)[::-1]
+    col_weight = jnp.pad(col_weight, margin, constant_values=1)[::-1]
+
+    inf = jnp.asarray(jnp.inf, dtype)
+    edge = jnp.full((1, batch), inf, dtype)
+
+    def step(carry, t):
+        g_tm1, g_tm2 = carry  # [P, B] anti-diagonals t - 1 and t - 2
+        start = steps - 1 - t
+        node_t = lax.dynamic_slice_in_dim(col_node, start, rows)
+        weight_t = lax.dynamic_slice_in_dim(col_weight, start, rows)
+        cost_t = table[row_offset + node_t] * weight_t
+        origin = jnp.where(t == 0, jnp.zeros((), dtype), inf)  # D[0, 0] = 0
+        up = jnp.concatenate([edge, g_tm1[:-1]])
+        diagonal = jnp.concatenate([jnp.full((1, batch), origin), g_tm2[:-1]])
+        g_t = cost_t + jnp.minimum(jnp.minimum(up, g_tm1), diagonal)
+        return (g_t, g_tm1), None
+
+    init = (jnp.full((rows, batch), inf, dtype), jnp.full((rows, batch), inf, dtype))
+    (g_last, _), _ = lax.scan(step, init, jnp.arange(steps))
+    return g_last[-1]
+
+
+@custom_vmap
+def weighted_dtw_single(
+    distances: jax.Array,
+    prediction: jax.Array,
+    prediction_length: jax.Array,
+    reference: jax.Array,
+    reference_length: jax.Array,
+    reference_weight: jax.Array,
+) -> jax.Array:
+    """DTW whose cell cost is ``d(q_i, r_j) * reference_weight[j]`` (focal reward, Eq. 1).
+
+    Unbatched; under ``jax.vmap`` a custom rule runs one batch-last wavefront scan for the
+    whole batch (:func:`_wavefront`) instead of a batched per-episode scan.
+
+    Args:
+        distances: ``[N, N]``.
+        prediction: ``[L_q]`` int, padded. prediction_length: scalar int.
+        reference: ``[L_r]`` int, padded. reference_length: scalar int.
+        reference_weight: ``[L_r]`` non-negative weights of the reference positions.
+
+    Returns:
+        scalar float.
+    """
+    args = (prediction, prediction_length, reference, reference_length, reference_weight)
+    return _wavefront(distances, *(jnp.asarray(a)[None] for a in args))[0]
+
+
+@weighted_dtw_single.def_vmap
+def _weighted_dtw_vmap(axis_size, in_batched, distances, *episode):
+    if not any(in_batched[1:]):  # only the distances are batched
+        episode = tuple(jnp.broadcast_to(a, (axis_size, *jnp.shape(a))) for a in episode)
+    else:
+        episode = tuple(
+            a if batched else jnp.broadcast_to(a, (axis_size, *jnp.shape(a)))
+            for a, batched in zip(episode, in_batched[1:], strict=True)
+        )
+    return _wavefront(distances, *episode), True
+
+
+def dtw_single(
+    distances: jax.Array,
+    prediction: jax.Array,
+    prediction_length: jax.Array,
+    reference: jax.Array,
+    reference_length: jax.Array,
+) -> jax.Array:
+    """DTW of one episode (Ilharco et al. 2019).
+
+    ``D[0,0] = 0``, ``D[i,j] = d(q_i, r_j) + min(D[i-1,j], D[i,j-1], D[i-1,j-1])``,
+    DTW ``= D[|Q|, |R|]``.
+
+    Args:
+        distances: ``[N, N]``.
+        prediction: ``[L_q]`` int, padded.
+        prediction_length: scalar int.
+        reference: ``[L_r]`` int, padded.
+        reference_length: scalar int.
+
+    Returns:
+        scalar float, metres (``inf`` if some node pair on every alignment is unreachable).
+    """
+    weight = jnp.ones(jnp.shape(reference), distances.dtype)
+    return weighted_dtw_single(
+        distances, prediction, prediction_length, reference, reference_length, weight
+    )
+
+
+def ndtw_single(
+    distances,
+    prediction,
+    prediction_length,
+    reference,
+    reference_length,
+    *,
+    threshold=DEFAULT_THRESHOLD,
+):
+    """nDTW ``= exp(-DTW / (|R| * d_th))`` (Ilharco et al. 2019, Eq. 2). Scalar in ``[0, 1]``."""
+    value = dtw_single(distances, prediction, prediction_length, reference, reference_length)
+    return jnp.exp(-value / (reference_length.astype(value.dtype) * threshold))
+
+
+def navigation_error_single(distances, prediction, prediction_length, reference, reference_length):
+    """NE ``= d(q_last, r_last)`` in metres (``inf`` when unreachable). Scalar."""
+    return _pair(
+        distances, _last(prediction, prediction_length), _last(reference, reference_length)
+    )
+
+
+def success_single(
+    distances,
+    prediction,
+    prediction_length,
+    reference,
+    reference_length,
+    *,
+    threshold=DEFAULT_THRESHOLD,
+):
+    """SR of one episode: ``1.0`` if ``d(q_last, r_last) < d_th`` (see :func:`within`)."""
+    error = navigation_error_single(
+        distances, prediction, prediction_length, reference, reference_length
+    )
+    return within(error, threshold).astype(jnp.float32)
+
+
+def oracle_success_single(
+    distances,
+    prediction,
+    prediction_length,
+    reference,
+    reference_length,
+    *,
+    threshold=DEFAULT_THRESHOLD,
+):
+    """OSR: ``1.0`` if some predicted node is within ``d_th`` (strictly) of the goal."""
+    goal = _last(reference, reference_length)
+    q = _sanitize(prediction, prediction_length)
+    hit = within(distances[q, goal], threshold)
+    hit = hit & _positions_mask(prediction_length, prediction.shape[0])
+    return jnp.any(hit).astype(jnp.float32)
+
+
+def path_length_single(distances, path, length):
+    """PL: sum of ``d(p_k, p_{k+1})`` over consecutive valid nodes (edge lengths for moves
+    along edges). ``0`` for a length-1 path, ``inf`` if two consecutive nodes are
+    unreachable. Scalar, metres.
+
+    Args:
+        distances: ``[N, N]``.
+        path: ``[L]`` int, padded.
+        length: scalar int.
+    """
+    p = _sanitize(path, length)
+    steps = distances[p[:-1], p[1:]]
+    moved = jnp.arange(1, path.shape[0]) < length
+    return jnp.sum(jnp.where(moved, steps, jnp.zeros((), steps.dtype)))
+
+
+def sdtw_single(
+    distances,
+    prediction,
+    prediction_length,
+    reference,
+    reference_length,
+    *,
+    threshold=DEFAULT_THRESHOLD,
+):
+    """SDTW ``= SR * nDTW`` (Ilharco et al. 2019, Eq. 3). Scalar."""
+    args = (distances, prediction, prediction_length, reference, reference_length)
+    return success_single(*args, threshold=threshold) * ndtw_single(*args, threshold=threshold)
+
+
+def spl_single(
+    distances,
+    prediction,
+    prediction_length,
+    reference,
+    reference_length,
+    *,
+    threshold=DEFAULT_THRESHOLD,
+):
+    """SPL ``= SR * l / max(l, PL)`` with ``l = d(q_first, r_last)`` (Anderson et al. 2018).
+
+    When ``l = PL = 0`` (start at the goal and no move) the ratio is ``1``; when ``l`` is
+    ``inf`` the ratio is ``0``. Scalar.
+    """
+    args = (distances, prediction, prediction_length, reference, reference_length)
+    shortest = _pair(distances, prediction[0], _last(reference, reference_length))
+    taken = path_length_single(distances, prediction, prediction_length)
+    longest = jnp.maximum(shortest, taken)
+    positive = longest > 0
+    ratio = jnp.where(positive, shortest / jnp.where(positive, longest, 1.0), 1.0)
+    ratio = jnp.where(jnp.isfinite(shortest), ratio, 0.0)
+    return success_single(*args, threshold=threshold) * ratio
+
+
+def cls_single(
+    distances,
+    prediction,
+    prediction_length,
+    reference,
+    reference_length,
+    *,
+    threshold=DEFAULT_THRESHOLD,
+):
+    """Coverage weighted by Length Score (Jain et al. 2019, Eq. 1-4).
+
+    ``PC = mean_r exp(-min_q d(r, q) / d_th)``, ``EPL = PC * PL(R)``,
+    ``LS = EPL / (EPL + |EPL - PL(Q)|)``, ``CLS = PC * LS``. Prediction first, reference
+    second (a widely copied doctest swaps them). Edge cases, so the result is never NaN:
+    ``LS = 1`` when ``EPL = PL(Q) = 0``; ``LS = 0`` when ``EPL`` is infinite. Scalar.
+    """
+    lq, lr = prediction.shape[0], reference.shape[0]
+    q = _sanitize(prediction, prediction_length)
+    r = _sanitize(reference, reference_length)
+    to_prediction = distances[r[:, None], q[None, :]]  # [L_r, L_q]
+    to_prediction = jnp.where(
+        _positions_mask(prediction_length, lq)[None, :], to_prediction, jnp.inf
+    )
+    closeness = jnp.exp(-jnp.min(to_prediction, axis=1) / threshold)
+    closeness = jnp.where(_positions_mask(reference_length, lr), closeness, 0.0)
+    coverage = jnp.sum(closeness) / reference_length.astype(closeness.dtype)
+    reference_path = path_length_single(distances, reference, reference_length)
+    predicted_path = path_length_single(distances, prediction, prediction_length)
+    expected = jnp.where(coverage > 0, coverage * reference_path, 0.0)
+    finite = jnp.isfinite(expected)
+    expected = jnp.where(finite, expected, 0.0)
+    denominator = expected + jnp.abs(expected - predicted_path)
+    positive = denominator > 0
+    score = jnp.where(positive, expected / jnp.where(positive, denominator, 1.0), 1.0)
+    score = jnp.where(finite, score, 0.0)
+    return coverage * score
+
+
+# --------------------------------------------------------------------------------------
+# Batched public API
+# --------------------------------------------------------------------------------------
+
+
+def _is_tracer(x) -> bool:
+    return isinstance(x, jax.core.Tracer)
+
+
+def _check_distances(distances, batch: int) -> None:
+    if distances.ndim not in (2, 3) or distances.shape[-1] != distances.shape[-2]:
+        raise ValueError(
+            f"distances must be [N, N] or [B, N, N], got shape {tuple(distances.shape)}"
+        )
+    if distances.ndim == 3 and distances.shape[0] != batch:
+        raise ValueError(
+            f"distances has {distances.shape[0]} matrices but the batch has {batch} episodes"
+        )
+    if not jnp.issubdtype(distances.dtype, jnp.floating):
+        raise ValueError(f"distances must be floating point, got {distances.dtype}")
+
+
+def _check_paths(name: str, path, length, num_nodes: int, batch: int | None = None) -> int:
+    """Validates a padded ``[B, L]`` path with ``[B]`` lengths; returns ``B``."""
+    if path.ndim != 2:
+        raise ValueError(f"{name} must be [B, L], got shape {tuple(path.shape)}")
+    if not jnp.issubdtype(path.dtype, jnp.integer):
+        raise ValueError(f"{name} must hold integer node indices, got {path.dtype}")
+    if length.shape != (path.shape[0],):
+        raise ValueError(
+            f"{name}_length must be [B] = [{path.shape[0]}], got shape {tuple(length.shape)}"
+        )
+    if batch is not None and path.shape[0] != batch:
+        raise ValueError(f"{name} has batch {path.shape[0]}, expected {batch}")
+    if not _is_tracer(path) and not _is_tracer(length):
+        lengths = np.asarray(length)
+        if lengths.size and (lengths.min() < 1 or lengths.max() > path.shape[1]):
+            raise ValueError(
+                f"{name}_length must lie in [1, {path.shape[1]}], got range "
+                f"[{lengths.min()}, {lengths.max()}]"
+            )
+        nodes = np.asarray(path)
+        valid = np.arange(path.shape[1])[None, :] < lengths[:, None]
+        bad = valid & ((nodes < 0) | (nodes >= num_nodes))
+        if bad.any():
+            b, i = map(int, np.argwhere(bad)[0])
+            raise ValueError(
+                f"{name}[{b}, {i}] = {int(nodes[b, i])} is not a node index in [0, {num_nodes})"
+            )
+    return path.shape[0]
+
+
+def check_episode_arrays(
+    distances, prediction, prediction_length, reference=None, reference_length=None
+) -> None:
+    """Raises ``ValueError`` for inconsistent shapes, and, for concrete (non-traced) arrays,
+    for lengths outside ``[1, L]`` or invalid node indices at non-padded positions."""
+    num_nodes = distances.shape[-1]
+    batch = _check_paths("prediction", prediction, prediction_length, num_nodes)
+    if reference is not None:
+        _check_paths("reference", reference, reference_length, num_nodes, batch)
+    _check_distances(distances, batch)
+
+
+@functools.partial(jax.jit, static_argnums=0)
+def _map_episodes(single: Callable, distances, *episode, **hyper):
+    """``vmap`` of ``single(distances, *episode, **hyper)`` over the leading batch axis.
+
+    ``distances`` is shared when 2-D and per-episode when 3-D; ``hyper`` values are traced
+    but unbatched (changing a threshold does not recompile).
+    """
+
+    def one(d, *ep):
+        return single(d, *ep, **hyper)
+
+    in_axes = (None if distances.ndim == 2 else 0,) + (0,) * len(episode)
+    return jax.vmap(one, in_axes=in_axes)(distances, *episode)
+
+
+def _run(
+    single: Callable, distances, prediction, prediction_length, reference, reference_length, **hyper
+):
+    distances = jnp.asarray(distances)
+    if not jnp.issubdtype(distances.dtype, jnp.floating):
+        raise ValueError(f"distances must be floating point, got {distances.dtype}")
+    episode = tuple(map(jnp.asarray, (prediction, prediction_length, reference, reference_length)))
+    check_episode_arrays(distances, *episode)
+    for name, value in hyper.items():
+        if not _is_tracer(value) and not float(np.asarray(value)) > 0:
+            raise ValueError(f"{name} must be positive, got {value}")
+    hyper = {k: jnp.asarray(v, distances.dtype) for k, v in hyper.items()}
+    return _map_episodes(single, distances, *episode, **hyper)
+
+
+_BATCH_DOC = """
+
+    Args:
+        distances: ``[N, N]`` or ``[B, N, N]`` geodesic distances, ``inf`` if unreachable.
+        prediction: ``[B, L_q]`` int, PAD padded.
+        prediction_length: ``[B]`` int in ``[1, L_q]``.
+        reference: ``[B, L_r]`` int, PAD padded.
+        reference_length: ``[B]`` int in ``[1, L_r]``.
+{extra}
+    Returns:
+        ``[B]`` float32.
+    """
+_THRESHOLD_DOC = "        threshold: success radius ``d_th`` in metres (keyword-only).\n"
+
+
+def dtw(distances, prediction, prediction_length, reference, reference_length):
+    return _run(dtw_single, distances, prediction, prediction_length, reference, reference_length)
+
+
+def ndtw(
+    distances,
+    prediction,
+    prediction_length,
+    reference,
+    reference_length,
+    *,
+    threshold=DEFAULT_THRESHOLD,
+):
+    return _run(
+        ndtw_single,
+        distances,
+        prediction,
+        prediction_length,
+        reference,
+        reference_length,
+        threshold=threshold,
+    )
+
+
+def sdtw(
+    distances,
+    prediction,
+    prediction_length,
+    reference,
+    reference_length,
+    *,
+    threshold=DEFAULT_THRESHOLD,
+):
+    return _run(
+        sdtw_single,
+        distances,
+        prediction,
+        prediction_length,
+        reference,
+        reference_length,
+        threshold=threshold,
+    )
+
+
+def cls(
+    distances,
+    prediction,
+    prediction_length,
+    reference,
+    reference_length,
+    *,
+    threshold=DEFAULT_THRESHOLD,
+):
+    return _run(
+        cls_single,
+        distances,
+        prediction,
+        prediction_length,
+        reference,
+        reference_length,
+        threshold=threshold,
+    )
+
+
+def success(
+    distances,
+    prediction,
+    prediction_length,
+    reference,
+    reference_length,
+    *,
+    threshold=DEFAULT_THRESHOLD,
+):
+    return _run(
+        success_single,
+        distances,
+        prediction,
+        prediction_length,
+        reference,
+        reference_length,
+        threshold=threshold,
+    )
+
+
+def oracle_success(
+    distances,
+    prediction,
+    prediction_length,
+    reference,
+    reference_length,
+    *,
+    threshold=DEFAULT_THRESHOLD,
+):
+    return _run(
+        oracle_success_single,
+        distances,
+        prediction,
+        prediction_length,
+        reference,
+        reference_length,
+        threshold=threshold,
+    )
+
+
+def navigation_error(distances, prediction, prediction_length, reference, reference_length):
+    return _run(
+        navigation_error_single,
+        distances,
+        prediction,
+        prediction_length,
+        reference,
+        reference_length,
+    )
+
+
+def spl(
+    distances,
+    prediction,
+    prediction_length,
+    reference,
+    reference_length,
+    *,
+    threshold=DEFAULT_THRESHOLD,
+):
+    return _run(
+        spl_single,
+        distances,
+        prediction,
+        prediction_length,
+        reference,
+        reference_length,
+        threshold=threshold,
+    )
+
+
+def _path_length_episode(distances, prediction, prediction_length, reference, reference_length):
+    del reference, reference_length
+    return path_length_single(distances, prediction, prediction_length)
+
+
+def path_length(distances, prediction, prediction_length, reference=None, reference_length=None):
+    """Batched :func:`path_length_single` of the prediction (the reference is not used and may
+    be omitted; it is accepted so every metric shares one signature)."""
+    if reference is None:
+        reference, reference_length = prediction, prediction_length
+    return _run(
+        _path_length_episode, distances, prediction, prediction_length, reference, reference_length
+    )
+
+
+for _batched, _single, _thresholded in [
+    (dtw, dtw_single, False),
+    (ndtw, ndtw_single, True),
+    (sdtw, sdtw_single, True),
+    (cls, cls_single, True),
+    (success, success_single, True),
+    (oracle_success, oracle_success_single, True),
+    (navigation_error, navigation_error_single, False),
+    (spl, spl_single, True),
+]:
+    _summary = (_single.__doc__ or "").strip().split("\n")[0]
+    _batched.__doc__ = f"Batched :func:`{_single.__name__}`: {_summary}" + _BATCH_DOC.format(
+        extra=_THRESHOLD_DOC if _thresholded else ""
+    )
+del _batched, _single, _thresholded, _summary
