@@ -224,16 +224,36 @@ def weighted_dtw_single(
     return _wavefront(distances, *(jnp.asarray(a)[None] for a in args))[0]
 
 
+_CHUNK = 1024
+"""Episodes per wavefront scan: larger batches run as a ``lax.map`` over chunks, which keeps
+the per-step anti-diagonals (``[L_q + 1, chunk]``) cache-resident on CPU."""
+
+
+def _chunked_wavefront(distances, *episode):
+    """:func:`_wavefront` over chunks of ``_CHUNK`` episodes (rows repeated to fill the last)."""
+    batch = episode[0].shape[0]
+    if batch <= 2 * _CHUNK:
+        return _wavefront(distances, *episode)
+    chunks = -(-batch // _CHUNK)
+
+    def split(a):
+        a = jnp.pad(a, ((0, chunks * _CHUNK - batch),) + ((0, 0),) * (a.ndim - 1), mode="edge")
+        return a.reshape(chunks, _CHUNK, *a.shape[1:])
+
+    if distances.ndim == 3:
+        out = lax.map(lambda xs: _wavefront(*xs), (split(distances), *map(split, episode)))
+    else:
+        out = lax.map(lambda xs: _wavefront(distances, *xs), tuple(map(split, episode)))
+    return out.reshape(-1)[:batch]
+
+
 @weighted_dtw_single.def_vmap
 def _weighted_dtw_vmap(axis_size, in_batched, distances, *episode):
-    if not any(in_batched[1:]):  # only the distances are batched
-        episode = tuple(jnp.broadcast_to(a, (axis_size, *jnp.shape(a))) for a in episode)
-    else:
-        episode = tuple(
-            a if batched else jnp.broadcast_to(a, (axis_size, *jnp.shape(a)))
-            for a, batched in zip(episode, in_batched[1:], strict=True)
-        )
-    return _wavefront(distances, *episode), True
+    episode = tuple(
+        a if batched else jnp.broadcast_to(a, (axis_size, *jnp.shape(a)))
+        for a, batched in zip(episode, in_batched[1:], strict=True)
+    )
+    return _chunked_wavefront(distances, *episode), True
 
 
 def dtw_single(

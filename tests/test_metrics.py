@@ -355,3 +355,20 @@ def test_bad_input_raises_clear_errors():
         metrics.dtw(d, q.astype(np.float32), n, q, n)
     with pytest.raises(ValueError, match="threshold must be positive"):
         metrics.ndtw(d, q, n, q, n, threshold=0.0)
+
+
+def test_large_batches_run_in_chunks(monkeypatch):
+    """Batches above 2 * _CHUNK are split into chunks; results do not depend on it."""
+    rng = np.random.default_rng(11)
+    d = rng.random((7, 7)).astype(np.float32) * 5
+    d = d + d.T
+    q = rng.integers(0, 7, (11, 5)).astype(np.int32)
+    r = rng.integers(0, 7, (11, 3)).astype(np.int32)
+    n = rng.integers(1, 6, 11).astype(np.int32)
+    m = rng.integers(1, 4, 11).astype(np.int32)
+    whole = [ref_dtw(d, q[b, : n[b]], r[b, : m[b]]) for b in range(11)]
+    monkeypatch.setattr(metrics, "_CHUNK", 3)
+    chunked = jax.vmap(metrics.dtw_single, in_axes=(None, 0, 0, 0, 0))(d, q, n, r, m)
+    np.testing.assert_allclose(chunked, whole, rtol=1e-6)
+    per_episode = jax.vmap(metrics.dtw_single)(np.stack([d] * 11), q, n, r, m)
+    np.testing.assert_allclose(per_episode, whole, rtol=1e-6)
