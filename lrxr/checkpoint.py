@@ -30,9 +30,11 @@ skipped and moved the same way.
 
 from __future__ import annotations
 
+import contextlib
 import dataclasses
 import hashlib
 import json
+import logging
 import math
 import os
 import re
@@ -58,6 +60,25 @@ __all__ = [
 ]
 
 PyTree = Any
+
+
+class _UnrankedSaveFilter(logging.Filter):
+    """Drops orbax's warning for a save without the tracked metric: most saves in a training
+    run carry none (only validation steps do), which `BestN` handles as intended."""
+
+    def filter(self, record: logging.LogRecord) -> bool:
+        return "did not provide metrics" not in record.getMessage()
+
+
+@contextlib.contextmanager
+def _quiet_unranked_saves():
+    logger = logging.getLogger("absl")
+    quiet = _UnrankedSaveFilter()
+    logger.addFilter(quiet)
+    try:
+        yield
+    finally:
+        logger.removeFilter(quiet)
 
 FORMAT_VERSION = 1
 CONFIG_FILE = "config.json"
@@ -366,13 +387,14 @@ class Checkpointer:
             value = metrics[self.best_metric]
             if math.isfinite(value):
                 rank_metrics = {self.best_metric: float(value)}
-        self._manager.save(
-            step,
-            args=ocp.args.Composite(state=ocp.args.StandardSave(storable),
-                                    meta=ocp.args.JsonSave(meta)),
-            metrics=rank_metrics,
-            force=True,
-        )
+        with _quiet_unranked_saves():
+            self._manager.save(
+                step,
+                args=ocp.args.Composite(state=ocp.args.StandardSave(storable),
+                                        meta=ocp.args.JsonSave(meta)),
+                metrics=rank_metrics,
+                force=True,
+            )
         self._manager.wait_until_finished()
         return self.directory / str(step)
 
