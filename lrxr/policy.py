@@ -47,7 +47,8 @@ explicit ``params`` inside the caller's ``jit`` / ``vmap`` / ``lax.scan``. All a
       action = choose(logits)
       state = policy.update(params, state, obs, action)
 
-  ``Policy.update`` defaults to the identity for policies without action memory.
+  ``Policy`` is the shared :class:`lrxr.rollout.Policy` (``update`` defaults to the identity for
+  policies without action memory); ``lrxr.rollout.rollout`` already runs exactly this loop.
 """
 
 from __future__ import annotations
@@ -60,6 +61,8 @@ import jax
 import jax.numpy as jnp
 from flax import nnx, struct
 
+from lrxr.rollout import Policy
+
 __all__ = [
     "CoGroundingDecoder",
     "Follower",
@@ -69,7 +72,6 @@ __all__ = [
     "PolicyState",
     "StepOutput",
     "count_parameters",
-    "identity_update",
     "init_policy",
     "make_policy",
     "masked_softmax",
@@ -172,33 +174,6 @@ class StepOutput(NamedTuple):
     logits: jax.Array             # [K + 1] float32, -inf at masked candidates
     text_attention: jax.Array     # [T] weights over the instruction tokens
     visual_attention: jax.Array   # [V] weights over the panorama views
-
-
-def identity_update(params, policy_state, observation, action):
-    """Default ``Policy.update``: policies without action memory ignore the chosen action."""
-    del params, observation, action
-    return policy_state
-
-
-def _shared_policy_type():
-    """``lrxr.evaluation.Policy`` when it exists and carries the ``update`` field, else None."""
-    try:
-        from lrxr import evaluation
-    except ImportError:  # not written yet, or a partially initialised (circular) import
-        return None
-    shared = getattr(evaluation, "Policy", None)
-    return shared if "update" in getattr(shared, "_fields", ()) else None
-
-
-class _Policy(NamedTuple):
-    """A policy as pure unbatched functions with explicit params (``docs/architecture.md``)."""
-
-    start: Any
-    act: Any
-    update: Any = identity_update
-
-
-Policy = _shared_policy_type() or _Policy
 
 
 # ----------------------------------------------------------------------------------------------

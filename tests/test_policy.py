@@ -9,10 +9,11 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 import pytest
-from flax import nnx, struct
+from flax import nnx
 from hypothesis import given, settings
 from hypothesis import strategies as st
 
+from lrxr.env import Observation
 from lrxr.policy import (
     Follower,
     PolicyConfig,
@@ -23,6 +24,7 @@ from lrxr.policy import (
     masked_softmax,
     positional_encoding,
 )
+from lrxr.rollout import Policy
 
 CONFIG = PolicyConfig.small()          # vocab 64, word 16, hidden 32, visual 32, F + A = 24
 NUM_SLOTS = 6                          # K + 1
@@ -30,24 +32,19 @@ NUM_VIEWS = 36
 NUM_TOKENS = 10
 
 
-@struct.dataclass
-class FakeObservation:
-    """The `lrxr.env.Observation` fields the policy reads (duck-typed)."""
-
-    candidate_features: jax.Array  # [K + 1, F + A]
-    candidate_mask: jax.Array      # [K + 1] bool
-    panorama: jax.Array            # [V, F + A]
-
-
 def random_observation(key, *, mask=None, batch=(), config=CONFIG, slots=NUM_SLOTS):
+    """A `lrxr.env.Observation` with random features (the policy reads only those and the mask)."""
     key_candidates, key_mask, key_panorama = jax.random.split(key, 3)
     features = jax.random.normal(key_candidates, (*batch, slots, config.feature_size))
     features = features.at[..., -1, :].set(0.0)  # the env leaves STOP's row zero
     if mask is None:
         mask = jax.random.bernoulli(key_mask, 0.6, (*batch, slots)).at[..., -1].set(True)
     panorama = jax.random.normal(key_panorama, (*batch, NUM_VIEWS, config.feature_size))
-    return FakeObservation(candidate_features=features, candidate_mask=jnp.asarray(mask),
-                           panorama=panorama)
+    zeros = jnp.zeros((*batch, slots))
+    return Observation(candidate_nodes=jnp.full((*batch, slots), -1, jnp.int32),
+                       candidate_mask=jnp.asarray(mask), candidate_heading=zeros,
+                       candidate_elevation=zeros, candidate_features=features, panorama=panorama,
+                       teacher_action=jnp.zeros(batch, jnp.int32))
 
 
 def random_tokens(key, length, num_tokens=NUM_TOKENS):
@@ -170,6 +167,11 @@ def test_glove_init_copies_the_matrix():
 # ----------------------------------------------------------------------------------------------
 # Encoder
 # ----------------------------------------------------------------------------------------------
+
+
+def test_make_policy_returns_the_shared_policy_type(split_model):
+    policy = make_policy(split_model[0], train=False)
+    assert isinstance(policy, Policy) and policy._fields == ("start", "act", "update")
 
 
 def test_start_shapes_and_padding(split_model, eval_policy):
