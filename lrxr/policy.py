@@ -15,7 +15,9 @@ RCM-style (Wang et al., CVPR 2019) encoder-decoder with co-grounding attention (
   ``h_t, c_t = LSTM([x~_t; v~_t; a_{t-1}], (h_{t-1}, c_{t-1}))`` with ``a_{t-1}`` the feature of
   the previous action (zeros at the first step), and action logits
   ``l_{t,k} = g(u_k) . W_a [x~_t; h_t]`` over the candidates ``u_k``, where STOP's ``u_K`` is a
-  learned feature vector. Masked candidates get ``-inf``.
+  learned feature vector. Masked candidates get ``-inf``. ``PolicyConfig.project_panorama`` and
+  ``project_candidates`` (both True here) switch either attention to the cheaper EnvDrop form
+  that dots a query projected to ``F + A`` with the raw features, skipping ``g``.
 
 Departures from the PyTorch original: ``g`` normalises with LayerNorm where BabyWalk uses
 BatchNorm1d (the policy is an unbatched pure function that callers ``vmap``, so it has no batch
@@ -54,6 +56,7 @@ explicit ``params`` inside the caller's ``jit`` / ``vmap`` / ``lax.scan``. All a
 from __future__ import annotations
 
 import dataclasses
+import functools
 import math
 from typing import Any, NamedTuple
 
@@ -103,6 +106,11 @@ class PolicyConfig:
             compares a query projected to ``F + A`` with the raw view features (EnvDrop-style),
             skipping ``g`` on the 36 views, which dominates a step's cost at the default sizes
             (``2 V (F + A) D_v`` FLOPs, about 160 M per episode-step).
+        project_candidates: action logits are ``g(u_k) . W_a [x~_t; h_t]`` (True, BabyWalk);
+            False scores EnvDrop-style (Tan et al., NAACL 2019): ``u_k . W_a [x~_t; h_t]`` with
+            ``W_a`` projecting the query to ``F + A`` and the raw candidate features ``u_k``
+            (STOP's learned feature lives in that raw space), so ``g`` never sees the
+            candidates. With both ``project_*`` flags False the model has no ``g`` at all.
         dtype: compute dtype name (``"float32"``, ``"bfloat16"``); parameters stay float32 and
             logits are float32.
     """
@@ -117,6 +125,7 @@ class PolicyConfig:
     feature_dropout: float = 0.0
     freeze_embeddings: bool = False
     project_panorama: bool = True
+    project_candidates: bool = True
     dtype: str = "float32"
 
     def __post_init__(self):
@@ -314,9 +323,11 @@ class CoGroundingDecoder(nnx.Module):
         self.text_query = nnx.Linear(hidden, hidden, dtype=dtype, rngs=rngs)
         visual_keys = config.visual_hidden if config.project_panorama else features
         self.visual_query = nnx.Linear(hidden, visual_keys, dtype=dtype, rngs=rngs)
-        self.visual_mlp = VisualMLP(config, rngs=rngs)
+        uses_g = config.project_panorama or config.project_candidates
+        self.visual_mlp = VisualMLP(config, rngs=rngs) if uses_g else None
         self.cell = nnx.OptimizedLSTMCell(hidden + 2 * features, hidden, dtype=dtype, rngs=rngs)
-        self.action_query = nnx.Linear(2 * hidden, config.visual_hidden, dtype=dtype, rngs=rngs)
+        action_keys = config.visual_hidden if config.project_candidates else features
+        self.action_query = nnx.Linear(2 * hidden, action_keys, dtype=dtype, rngs=rngs)
         self.stop_feature = nnx.Param(jax.random.normal(rngs.params(), (features,)))
         self.hidden_dropout = nnx.Dropout(config.dropout)
         self.feature_dropout = nnx.Dropout(config.feature_dropout)
@@ -364,11 +375,14 @@ class CoGroundingDecoder(nnx.Module):
         (c_t, h_t), _ = self.cell((c_tm1, h_tm1), lstm_input)
 
         h_t_dropped = self.hidden_dropout(h_t, deterministic=deterministic, rngs=key_hidden)
-        selector = self.action_query(jnp.concatenate([text, h_t_dropped]))          # [D_v]
+        selector = self.action_query(jnp.concatenate([text, h_t_dropped]))   # [D_v] or [F + A]
         table = _drop_visual(self.feature_dropout, self.candidate_table(candidates),
                              config.angle_size, deterministic=deterministic, key=key_candidates)
-        candidate_keys = self.visual_mlp(table, deterministic=deterministic,
-                                         key=key_g_candidates)                    # [K + 1, D_v]
+        if config.project_candidates:
+            candidate_keys = self.visual_mlp(table, deterministic=deterministic,
+                                             key=key_g_candidates)                # [K + 1, D_v]
+        else:
+            candidate_keys = table                                                # [K + 1, F + A]
         scores = (candidate_keys @ selector).astype(jnp.float32)
         valid = observation.candidate_mask.astype(bool).at[-1].set(True)  # STOP is always valid
         logits = jnp.where(valid, scores, -jnp.inf)
@@ -443,6 +457,7 @@ def count_parameters(params: Any) -> int:
     return sum(math.prod(leaf.shape) for leaf in jax.tree.leaves(params))
 
 
+@functools.lru_cache(maxsize=64)
 def make_policy(graphdef: nnx.GraphDef, *, train: bool) -> Policy:
     """The :class:`Policy` functions of a split :class:`Follower` (see the module docstring).
 

@@ -130,21 +130,25 @@ def expected_parameter_count(config: PolicyConfig) -> int:
 
     encoder = (config.vocab_size * word + 2 * lstm(word, hidden // 2) + linear(hidden, hidden))
     visual_keys = visual if config.project_panorama else feature
+    action_keys = visual if config.project_candidates else feature
+    uses_g = config.project_panorama or config.project_candidates
     decoder = (linear(hidden, hidden) + linear(hidden, visual_keys)
-               + 2 * feature + linear(feature, visual) + 2 * visual          # g
-               + lstm(hidden + 2 * feature, hidden) + linear(2 * hidden, visual) + feature)
+               + uses_g * (2 * feature + linear(feature, visual) + 2 * visual)          # g
+               + lstm(hidden + 2 * feature, hidden) + linear(2 * hidden, action_keys) + feature)
     return encoder + decoder
 
 
 @pytest.mark.parametrize("project_panorama", [True, False])
-def test_default_parameter_count(project_panorama):
-    config = PolicyConfig(vocab_size=1000, project_panorama=project_panorama)
+@pytest.mark.parametrize("project_candidates", [True, False])
+def test_default_parameter_count(project_panorama, project_candidates):
+    config = PolicyConfig(vocab_size=1000, project_panorama=project_panorama,
+                          project_candidates=project_candidates)
     abstract = nnx.eval_shape(lambda: Follower(config, rngs=nnx.Rngs(0)))
     count = count_parameters(nnx.state(abstract, nnx.Param))
-    print(f"default PolicyConfig(vocab_size=1000, project_panorama={project_panorama}): "
-          f"{count:,} parameters")
+    print(f"default PolicyConfig(vocab_size=1000, project_panorama={project_panorama}, "
+          f"project_candidates={project_candidates}): {count:,} parameters")
     assert count == expected_parameter_count(config)
-    if project_panorama:
+    if project_panorama and project_candidates:
         assert count == 16_790_880
 
 
@@ -243,7 +247,7 @@ def test_padding_does_not_change_context_or_logits(split_model, eval_policy, len
 # ----------------------------------------------------------------------------------------------
 
 
-def reference_step(params, state, observation):
+def reference_step(params, state, observation, config=CONFIG):
     """The co-grounding step written out in NumPy from the parameters (eval mode)."""
     p = jax.tree.map(lambda v: np.asarray(v[...], np.float64), nnx.to_pure_dict(params))
     d = p["decoder"]
@@ -274,7 +278,8 @@ def reference_step(params, state, observation):
     text_w = softmax((context + pe) @ linear(d["text_query"], h), np.asarray(state.context_mask))
     text = text_w @ context
     panorama = np.asarray(observation.panorama, np.float64)
-    vision = softmax(g(panorama) @ linear(d["visual_query"], h), True) @ panorama
+    panorama_keys = g(panorama) if config.project_panorama else panorama
+    vision = softmax(panorama_keys @ linear(d["visual_query"], h), True) @ panorama
     x = np.concatenate([text, vision, np.asarray(state.previous_feature, np.float64)])
     gates = x @ d["cell"]["dense_i"]["kernel"] + linear(d["cell"]["dense_h"], h)
     i, f, gg, o = np.split(gates, 4)
@@ -282,7 +287,8 @@ def reference_step(params, state, observation):
     h_t = sigmoid(o) * np.tanh(c_t)
     candidates = np.asarray(observation.candidate_features, np.float64).copy()
     candidates[-1] = d["stop_feature"]
-    scores = g(candidates) @ linear(d["action_query"], np.concatenate([text, h_t]))
+    candidate_keys = g(candidates) if config.project_candidates else candidates
+    scores = candidate_keys @ linear(d["action_query"], np.concatenate([text, h_t]))
     mask = np.asarray(observation.candidate_mask).copy()
     mask[-1] = True
     return h_t, c_t, np.where(mask, scores, -np.inf)
@@ -301,6 +307,50 @@ def test_act_matches_reference_step(split_model, eval_policy):
     np.testing.assert_allclose(new_state.cell, c_t, atol=1e-4)
     np.testing.assert_allclose(logits, expected, rtol=1e-4, atol=1e-4)
     np.testing.assert_array_equal(new_state.context, state.context)
+
+
+def test_envdrop_style_scoring_without_g():
+    """project_candidates=False (and project_panorama=False): no g, the query is projected to
+    F + A and dotted with the raw candidate features; it matches the reference, masks exactly,
+    and a train-mode step (feature dropout as EnvDrop) has finite logits and gradients."""
+    config = dataclasses.replace(CONFIG, project_panorama=False, project_candidates=False,
+                                 feature_dropout=0.3)
+    # One compiled init and one compiled step keep this test cheap (eager NNX init is slow).
+    graphdef = nnx.split(nnx.eval_shape(lambda: Follower(config, rngs=nnx.Rngs(0))),
+                         nnx.Param)[0]
+    params = jax.jit(lambda key: init_policy(key, config)[1])(jax.random.key(50))
+    assert "visual_mlp" not in params["decoder"]
+    assert params["decoder"]["action_query"]["kernel"].shape == (2 * config.hidden,
+                                                                 config.feature_size)
+    assert count_parameters(params) == expected_parameter_count(config)
+    eval_policy, train_policy = (make_policy(graphdef, train=t) for t in (False, True))
+    tokens = random_tokens(jax.random.key(51), 6)
+    mask = jnp.array([True, False, True, True, False, True])
+    observation = random_observation(jax.random.key(52), mask=mask, config=config)
+
+    def train_log_p(params, key):
+        key_start, key_act = jax.random.split(key)
+        state = train_policy.start(params, tokens, jnp.int32(6), key_start)
+        _, logits = train_policy.act(params, state, observation, key_act)
+        return jax.nn.log_softmax(logits)[2], logits
+
+    @jax.jit
+    def run(params, key):
+        state = eval_policy.start(params, tokens, jnp.int32(6))
+        new_state, logits = eval_policy.act(params, state, observation, None)
+        return state, new_state, logits, jax.grad(train_log_p, has_aux=True)(params, key)
+
+    state, new_state, logits, (grads, train_logits) = run(params, jax.random.key(53))
+    h_t, _, expected = reference_step(params, state, observation, config)
+    assert logits.shape == (NUM_SLOTS,) and new_state.hidden.shape == (config.hidden,)
+    np.testing.assert_allclose(new_state.hidden, h_t, atol=1e-4)
+    np.testing.assert_allclose(logits, expected, rtol=1e-4, atol=1e-4)
+    assert bool(jnp.all(jnp.isneginf(logits) == ~mask))
+    assert bool(jnp.all(jnp.isfinite(train_logits) == mask))
+    assert not np.allclose(train_logits[mask], logits[mask])  # dropout acted
+    for path, leaf in jax.tree_util.tree_leaves_with_path(grads):
+        assert bool(jnp.all(jnp.isfinite(leaf))), jax.tree_util.keystr(path)
+        assert float(jnp.abs(leaf).sum()) > 0, jax.tree_util.keystr(path)
 
 
 def test_masked_candidates_get_zero_probability(split_model, eval_policy):
