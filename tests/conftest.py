@@ -7,6 +7,10 @@ from pathlib import Path
 
 import pytest
 
+# Tests check results, not speed: XLA's cheapest backend optimisation roughly halves the compile
+# time that dominates this suite on a 2-core CPU. Set XLA_FLAGS yourself to override.
+os.environ.setdefault("XLA_FLAGS", "--xla_backend_optimization_level=0")
+
 REPO_ROOT = Path(__file__).resolve().parents[1]
 
 

@@ -1,0 +1,262 @@
+"""The quickstart: lrxr's whole job on the embedded synthetic Landmark world, on a laptop CPU.
+
+    python -m experiments.quickstart [--fast] [--out DIR] [--shuffle-instructions]
+                                     [--set KEY=VALUE ...]
+
+It generates (or reuses) the default synthetic world, loads it with the same loaders as real
+data (connectivity JSON, `LandmarkRxR_<split>.json`, HDF5 features), trains the follower with
+imitation learning (student forcing) and then REINFORCE with the soft focal reward on sub +
+synthesized + complete pairs, evaluates val_seen and val_unseen with the standard and the
+re-initialization metrics next to the teacher and a random agent, prints the results table, and
+saves the checkpoint, `metrics.json` and `quickstart.png` in the output folder it names at the end.
+
+`--shuffle-instructions` gives every training and validation episode another episode's
+instruction: the language ablation. Every config value can be overridden with `--set`, e.g.
+`--set train.il.iterations=200 policy.hidden=64` (`--help` lists them).
+"""
+
+from __future__ import annotations
+
+import argparse
+import dataclasses
+import json
+import os
+import random
+import sys
+import time
+from pathlib import Path
+
+import jax
+import numpy as np
+
+from lrxr import baselines, evaluation, plots
+from lrxr import config as config_lib
+from lrxr.data import (
+    PaddingBudget,
+    build_vocab,
+    complete_pairs,
+    load_landmark_rxr,
+    sub_pairs,
+    synthesized_pairs,
+)
+from lrxr.features import load_hdf5
+from lrxr.graphs import load_graphs
+from lrxr.metrics_log import format_table, read_jsonl
+from lrxr.policy import PolicyConfig, count_parameters
+from lrxr.synthetic import WorldConfig, WorldFiles, default_world_dir, generate_world
+from lrxr.train import ILConfig, RLConfig, TrainConfig
+from lrxr.trainer import LoopConfig, TrainSetup, make_train
+
+TABLE_METRICS = ("sr", "ndtw", "sdtw", "spl", "sa", "ssa", "ln")
+
+
+@dataclasses.dataclass(frozen=True)
+class ModelConfig:
+    """The quickstart's follower: the paper's architecture at CPU-sized widths."""
+
+    word_dim: int = 64
+    hidden: int = 128
+    visual_hidden: int = 128
+    dropout: float = 0.2
+
+
+@dataclasses.dataclass(frozen=True)
+class QuickstartConfig:
+    world: WorldConfig = WorldConfig()
+    policy: ModelConfig = ModelConfig()
+    train: TrainConfig = TrainConfig(
+        batch_size=64, learning_rate=1e-3, max_steps=14, chunk=25, angle_repeat=8,
+        il=ILConfig(iterations=500, forcing="student"),
+        rl=RLConfig(iterations=150, reward="focal_soft"))
+    loop: LoopConfig = LoopConfig(eval_every=250, best_metric="val_unseen/sr",
+                                  eval_batch_size=100)
+    weights: tuple[float, float, float] = (1.0, 1.0, 1.0)  # sub, synthesized, complete
+    min_word_count: int = 2
+    shuffle_instructions: bool = False
+
+
+def fast_config() -> QuickstartConfig:
+    """About a minute: a smaller world and a few hundred updates."""
+    base = QuickstartConfig()
+    return dataclasses.replace(
+        base,
+        world=dataclasses.replace(base.world, train_houses=6, unseen_houses=2,
+                                  train_instructions=600, val_seen_instructions=60,
+                                  val_unseen_instructions=60),
+        train=dataclasses.replace(base.train, il=ILConfig(iterations=100),
+                                  rl=RLConfig(iterations=25, reward="focal_soft")),
+        loop=dataclasses.replace(base.loop, eval_every=100))
+
+
+def shuffled(episodes, seed: int):
+    """Episodes whose instructions (and sub-instructions) come from other episodes.
+
+    Sub-instruction lists are only swapped between episodes with the same number of sub-paths,
+    so the re-initialization metrics stay defined.
+    """
+    rng = random.Random(seed)
+    by_count: dict[int, list[int]] = {}
+    for i, e in enumerate(episodes):
+        by_count.setdefault(len(e.sub_paths or ()), []).append(i)
+    out = list(episodes)
+    for indices in by_count.values():
+        donors = indices[:]
+        rng.shuffle(donors)
+        for target, donor in zip(indices, donors, strict=True):
+            d = episodes[donor]
+            out[target] = dataclasses.replace(episodes[target], instruction=d.instruction,
+                                              sub_instructions=d.sub_instructions)
+    return out
+
+
+def load_world(config: QuickstartConfig, log):
+    root = generate_world(default_world_dir(config.world), config.world)
+    files = WorldFiles(root)
+    log(f"world: {root}")
+    graphs = load_graphs(files.connectivity_dir)
+    features = load_hdf5(files.features, graphs)
+    splits = {s: load_landmark_rxr(files.landmark_rxr(s), graphs)
+              for s in ("train", "val_seen", "val_unseen")}
+    if config.shuffle_instructions:
+        splits = {s: shuffled(e, seed=config.train.seed + i)
+                  for i, (s, e) in enumerate(splits.items())}
+    return root, graphs, features, splits
+
+
+def results_table(results: dict) -> str:
+    rows = []
+    for split, agents in results.items():
+        for agent, values in agents.items():
+            rows.append({"split": split, "agent": agent,
+                         **{m.upper(): values.get(m, float("nan")) for m in TABLE_METRICS}})
+    return format_table(rows, ["split", "agent", *[m.upper() for m in TABLE_METRICS]])
+
+
+def evaluate_agent(key, policy, params, setup: TrainSetup, config: QuickstartConfig, episodes):
+    common = dict(batch_size=config.loop.eval_batch_size, threshold=config.train.threshold,
+                  teacher=config.train.teacher, angle_repeat=config.train.angle_repeat)
+    standard = evaluation.evaluate(key, policy, params, setup.graphs, setup.features, episodes,
+                                   setup.vocab, setup.budget, max_steps=config.train.max_steps,
+                                   **common)
+    reinit = evaluation.evaluate_reinit(key, policy, params, setup.graphs, setup.features,
+                                        episodes, setup.vocab, setup.budget,
+                                        patience=config.loop.reinit_patience, **common)
+    return {**standard.metrics, **reinit.metrics}, standard, reinit
+
+
+def draw(out: Path, setup: TrainSetup, root: Path, episodes, reinit_result) -> Path:
+    manifest = json.loads((root / "world.json").read_text())
+    fig = plots._pyplot().figure(figsize=(16, 5.2))
+    axes = fig.subplots(1, 3, gridspec_kw={"width_ratios": [1, 1, 1.1]})
+    plots.plot_learning_curves(read_jsonl(out / "metrics.jsonl"), axes=axes[:2])
+    # The val_unseen episode with the most re-initializations shows the mechanism best.
+    failures = reinit_result.extra["failures"]
+    index = int(np.argmax([len(f) for f in failures]))
+    episode = episodes[index]
+    plots.plot_episode(
+        setup.graphs.graph(episode.scan), episode.path, [p[-1] for p in episode.sub_paths],
+        reinit_result.extra["segments"][index], failures=failures[index],
+        rooms=manifest["houses"][episode.scan]["rooms"], ax=axes[2],
+        title=f"val_unseen {episode.instruction_id}: {len(failures[index])} re-initialization(s)")
+    fig.tight_layout()
+    path = out / "quickstart.png"
+    fig.savefig(path, dpi=110)
+    return path
+
+
+def main(argv=None) -> int:
+    parser = argparse.ArgumentParser(description=__doc__,
+                                     formatter_class=argparse.RawDescriptionHelpFormatter)
+    parser.add_argument("--fast", action="store_true", help="a ~1 minute run")
+    parser.add_argument("--out", type=Path, help="output folder (default runs/quickstart-*)")
+    parser.add_argument("--shuffle-instructions", action="store_true",
+                        help="language ablation: instructions shuffled across episodes")
+    parser.add_argument("--resume", action="store_true",
+                        help="continue the run in --out from its latest checkpoint")
+    args, rest = parser.parse_known_args(argv)
+    base = fast_config() if args.fast else QuickstartConfig()
+    if args.shuffle_instructions:
+        base = dataclasses.replace(base, shuffle_instructions=True)
+    config = config_lib.parse_cli(rest, base)
+    started = time.perf_counter()
+    stamp = time.strftime("%Y%m%d-%H%M%S")
+    out = args.out or Path("runs") / f"quickstart-{'fast-' if args.fast else ''}{stamp}"
+    out.mkdir(parents=True, exist_ok=True)
+    jax.config.update("jax_compilation_cache_dir",
+                      os.environ.get("LRXR_JAX_CACHE", str(Path.home() / ".cache/lrxr/jax")))
+
+    def log(message: str) -> None:
+        print(f"[{time.perf_counter() - started:6.1f}s] {message}", flush=True)
+
+    root, graphs, features, splits = load_world(config, log)
+    train_eps = splits["train"]
+    sources = {"sub": sub_pairs(train_eps, graphs=graphs),
+               "synthesized": synthesized_pairs(train_eps, graphs=graphs),
+               "complete": complete_pairs(train_eps)}
+    vocab = build_vocab([e.instruction for e in train_eps], min_count=config.min_word_count)
+    everything = [e for group in (*sources.values(), splits["val_seen"], splits["val_unseen"])
+                  for e in group]
+    budget = PaddingBudget.from_episodes(everything, vocab)
+    policy_config = PolicyConfig(
+        vocab_size=len(vocab.words), word_dim=config.policy.word_dim,
+        hidden=config.policy.hidden, visual_hidden=config.policy.visual_hidden,
+        feature_size=features.feature_size + 4 * config.train.angle_repeat,
+        angle_size=4 * config.train.angle_repeat, dropout=config.policy.dropout)
+    setup = TrainSetup(
+        graphs=graphs, features=features, sources=sources,
+        weights=dict(zip(("sub", "synthesized", "complete"), config.weights, strict=True)),
+        validation={"val_seen": splits["val_seen"], "val_unseen": splits["val_unseen"]},
+        vocab=vocab, budget=budget, policy_config=policy_config)
+    log(f"data: {', '.join(f'{k} {len(v)}' for k, v in sources.items())} training pairs; "
+        f"val_seen {len(splits['val_seen'])}, val_unseen {len(splits['val_unseen'])}; "
+        f"vocabulary {len(vocab.words)}; budget {budget}")
+
+    train = make_train(config.train, setup, out, loop=config.loop, run_config=config)
+    log(f"model: {count_parameters(jax.tree_util.tree_leaves(train.initial_params)):,} "
+        f"parameters; IL {config.train.il.iterations} + RL {config.train.rl.iterations} "
+        f"iterations at batch {config.train.batch_size}")
+    result = train(resume=args.resume)
+    log(f"trained in {result.seconds:.0f}s")
+
+    key = jax.random.PRNGKey(config.train.seed + 100)
+    agents = {"lrxr (IL+RL)": (train.eval_policy, result.runner.params),
+              "teacher": (baselines.teacher_policy, None),
+              "random": (baselines.straight_walker_policy(5), None)}
+    results: dict[str, dict[str, dict[str, float]]] = {}
+    reinit_unseen = None
+    for split in ("val_seen", "val_unseen"):
+        results[split] = {}
+        for name, (policy, params) in agents.items():
+            values, _, reinit = evaluate_agent(key, policy, params, setup, config,
+                                               splits[split])
+            results[split][name] = values
+            if split == "val_unseen" and name.startswith("lrxr"):
+                reinit_unseen = reinit
+    il_end = [h for h in result.history if h["phase"] == "il"]
+    il_sr = il_end[-1]["val_unseen/sr"] if il_end else float("nan")
+    rl_sr = results["val_unseen"]["lrxr (IL+RL)"]["sr"]
+    plot_path = draw(out, setup, root, splits["val_unseen"], reinit_unseen)
+    seconds = time.perf_counter() - started
+    summary = {
+        "results": results,
+        "il_phase_val_unseen_sr": il_sr,
+        "rl_phase_val_unseen_sr": rl_sr,
+        "wall_time_s": seconds,
+        "best_step": result.best_step,
+        "world": str(root),
+        "config": config_lib.to_dict(config),
+        "history": result.history,
+    }
+    (out / "metrics.json").write_text(json.dumps(summary, indent=2, default=float))
+    print()
+    print(results_table(results))
+    print()
+    print(f"val_unseen SR after IL: {il_sr:.3f}, after RL: {rl_sr:.3f}; random agent: "
+          f"{results['val_unseen']['random']['sr']:.3f}")
+    print(f"wall time {seconds:.0f}s; outputs in {out}/ (checkpoints/, metrics.json, "
+          f"metrics.jsonl, {plot_path.name})")
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())

@@ -1,0 +1,289 @@
+"""Imitation learning then REINFORCE, as jitted chunks of `lax.scan`ned updates.
+
+The recipe of Landmark-RxR (He et al. 2021, section 4.2): imitation learning (IL) with student
+forcing for `il.iterations` updates, then REINFORCE (Williams 1992; paper Eq. 5-6) for
+`rl.iterations` updates with an episodic reward `R` and the batch-mean baseline:
+
+    loss = -1/B sum_b sum_t log p(a_t^b) (R^b - mean_b R^b)
+
+The shape follows `make_train(config) -> train(key)` (purejaxrl): a named `RunnerState`, module
+level `il_loss` / `rl_loss` / `update` functions, and `run_chunk`, one jitted `lax.scan` over
+`chunk` iterations; the host loop (`lrxr.trainer`) only runs between chunks. The training set
+lives on the device as one stacked `EpisodeBatch`; each iteration samples its batch there with
+the runner's key (source mixing weights become per-episode probabilities), so the PRNG key *is*
+the data-order state and a resumed run replays exactly.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import functools
+from typing import Literal
+
+import jax
+import jax.numpy as jnp
+import numpy as np
+import optax
+from flax import struct
+
+from lrxr import metrics, rewards
+from lrxr.evaluation import local_distances
+from lrxr.rollout import Policy, rollout
+
+Forcing = Literal["teacher", "student", "mixed"]
+REWARD_TERMS = ("sr", "goal", "ndtw", "sdtw", "fidelity", "focal_soft", "focal_hard")
+
+
+@dataclasses.dataclass(frozen=True)
+class ILConfig:
+    """Imitation learning. Paper: 100,000 iterations of student forcing."""
+
+    iterations: int = 100_000
+    forcing: Forcing = "student"
+    teacher_probability: float = 0.5  # for forcing="mixed"
+
+
+@dataclasses.dataclass(frozen=True)
+class RLConfig:
+    """REINFORCE after IL. Paper: 20,000 iterations, pure RL (il_weight 0), k = 2 critical points.
+
+    `reward` is one term or several joined by "+": `sr` (= `goal`), `ndtw`, `sdtw`, `fidelity`
+    (nDTW + SR), `focal_soft` (Eq. 1-2), `focal_hard` (Eq. 3-4); e.g. "focal_soft+sr".
+    """
+
+    iterations: int = 20_000
+    reward: str = "focal_soft"
+    critical_points: int = 2
+    focal_weight: float = 10.0
+    entropy_weight: float = 0.0
+    il_weight: float = 0.0
+    learning_rate: float | None = None  # None: keep the IL learning rate
+
+
+@dataclasses.dataclass(frozen=True)
+class TrainConfig:
+    """Optimisation and rollout settings; the defaults are the paper's."""
+
+    seed: int = 0
+    batch_size: int = 100
+    learning_rate: float = 1e-4
+    grad_clip: float = 40.0
+    max_steps: int = 20
+    chunk: int = 100  # iterations per jitted chunk (the host runs between chunks)
+    teacher: Literal["path", "shortest"] = "path"
+    threshold: float = 3.0
+    angle_repeat: int = 32
+    il: ILConfig = ILConfig()
+    rl: RLConfig = RLConfig()
+
+    def __post_init__(self):
+        for term in self.rl.reward.split("+"):
+            if term not in REWARD_TERMS:
+                raise ValueError(f"rl.reward: unknown term {term!r}; choose from {REWARD_TERMS}")
+        if self.chunk < 1 or self.batch_size < 1:
+            raise ValueError("chunk and batch_size must be positive")
+
+
+@struct.dataclass
+class RunnerState:
+    """Everything a training run carries between iterations (and saves in checkpoints)."""
+
+    params: object  # the policy's parameter pytree
+    opt_state: object  # optax state
+    key: jax.Array  # [2] uint32 PRNG key: dropout, sampling and the data order
+    step: jax.Array  # [] int32, iterations done (IL and RL together)
+
+
+@struct.dataclass
+class TrainData:
+    """The training episodes on the device, with their sampling probabilities."""
+
+    episodes: object  # EpisodeBatch [E, ...]
+    probabilities: jax.Array  # [E] float32, sums to 1
+
+
+def learning_rate_schedule(config: TrainConfig) -> optax.Schedule:
+    """`learning_rate` for the IL updates, then `rl.learning_rate` (if set) for the RL ones.
+
+    Adam's update count only grows on applied updates, so the switch happens exactly at the
+    phase boundary, also after a resume.
+    """
+    rl_rate = config.rl.learning_rate if config.rl.learning_rate is not None \
+        else config.learning_rate
+    return optax.join_schedules([optax.constant_schedule(config.learning_rate),
+                                 optax.constant_schedule(rl_rate)], [config.il.iterations])
+
+
+def make_optimizer(config: TrainConfig) -> optax.GradientTransformation:
+    """Adam (paper: 1e-4) after global-norm gradient clipping."""
+    return optax.chain(optax.clip_by_global_norm(config.grad_clip),
+                       optax.adam(learning_rate_schedule(config)))
+
+
+def init_runner(key, params, config: TrainConfig) -> RunnerState:
+    return RunnerState(params=params, opt_state=make_optimizer(config).init(params), key=key,
+                       step=jnp.zeros((), jnp.int32))
+
+
+def make_train_data(episodes_batch, weights: np.ndarray | None = None) -> TrainData:
+    """Puts a stacked `EpisodeBatch` on the device; `weights` [E] (uniform by default)."""
+    valid = np.asarray(episodes_batch.valid, np.float64)
+    w = valid if weights is None else np.asarray(weights, np.float64) * valid
+    if w.sum() <= 0:
+        raise ValueError("no valid training episodes to sample from")
+    return TrainData(episodes=jax.device_put(episodes_batch),
+                     probabilities=jnp.asarray(w / w.sum(), jnp.float32))
+
+
+def sample_batch(key, data: TrainData, batch_size: int):
+    """`batch_size` episodes drawn with replacement by `data.probabilities`."""
+    index = jax.random.choice(key, data.probabilities.shape[0], (batch_size,),
+                              p=data.probabilities)
+    return jax.tree_util.tree_map(lambda x: x[index], data.episodes)
+
+
+# ----------------------------------------------------------------------------- rewards
+
+
+def episode_reward(key, term_names: str, graphs, state, batch, *, threshold: float,
+                   critical_points: int, focal_weight: float) -> jax.Array:
+    """The episodic reward `[B]` of final env states against their reference paths."""
+    table, q, r = local_distances(graphs.distances, batch.scan_index, state.trajectory,
+                                  batch.path)
+    args = (table, q, state.trajectory_length, r, batch.path_length)
+    total = jnp.zeros(batch.path_length.shape, jnp.float32)
+    needs_critical = any(t.startswith("focal") for t in term_names.split("+"))
+    if needs_critical:
+        critical = rewards.sample_critical_points(key, batch.landmark_positions,
+                                                  batch.landmark_count, k=critical_points)
+    for term in term_names.split("+"):
+        if term in ("sr", "goal"):
+            value = rewards.goal(*args, threshold=threshold)
+        elif term == "ndtw":
+            value = metrics.ndtw(*args, threshold=threshold)
+        elif term == "sdtw":
+            value = metrics.sdtw(*args, threshold=threshold)
+        elif term == "fidelity":
+            value = rewards.fidelity(*args, threshold=threshold)
+        elif term == "focal_soft":
+            mask = rewards.critical_mask(critical, batch.path.shape[-1])
+            value = rewards.focal_soft(*args, mask, threshold=threshold, weight=focal_weight)
+        elif term == "focal_hard":
+            nodes = rewards.critical_nodes(critical, r)
+            value = rewards.focal_hard(table, q, state.trajectory_length, nodes,
+                                       critical.count, threshold=threshold)
+        else:  # guarded by TrainConfig
+            raise ValueError(term)
+        total = total + value.astype(jnp.float32)
+    return total
+
+
+# ----------------------------------------------------------------------------- losses
+
+
+def _masked_mean(x, mask):
+    return (x * mask).sum() / jnp.maximum(mask.sum(), 1.0)
+
+
+def _log_probs(records):
+    logits = jnp.where(records.candidate_mask, records.logits, -1e9)
+    return jax.nn.log_softmax(logits, axis=-1)
+
+
+def imitation_nll(records, valid):
+    """Masked cross-entropy of the teacher's actions: `[S, B]` -> scalar (per live step)."""
+    log_p = _log_probs(records)
+    nll = -jnp.take_along_axis(log_p, records.teacher_action[..., None], axis=-1)[..., 0]
+    mask = (records.live & valid[None, :]).astype(jnp.float32)
+    return _masked_mean(nll, mask)
+
+
+def il_loss(params, key, batch, *, policy: Policy, graphs, features, config: TrainConfig):
+    """IL loss of one batch with teacher, student or mixed forcing."""
+    mode = {"teacher": "teacher", "student": "sample", "mixed": "mixed"}[config.il.forcing]
+    state, records = rollout(key, policy, params, graphs, features, batch,
+                             max_steps=config.max_steps, mode=mode, teacher=config.teacher,
+                             teacher_probability=config.il.teacher_probability,
+                             angle_repeat=config.angle_repeat)
+    loss = imitation_nll(records, batch.valid)
+    success = metrics.within(
+        graphs.distances[batch.scan_index, state.node,
+                         batch.path[jnp.arange(batch.path.shape[0]), batch.path_length - 1]],
+        config.threshold)
+    return loss, {"loss": loss, "sr": _masked_mean(success.astype(jnp.float32),
+                                                   batch.valid.astype(jnp.float32)),
+                  "reward": jnp.zeros(())}
+
+
+def rl_loss(params, key, batch, *, policy: Policy, graphs, features, config: TrainConfig):
+    """REINFORCE (paper Eq. 5-6) with the batch-mean baseline, optional entropy and IL terms."""
+    key_rollout, key_critical = jax.random.split(key)
+    state, records = rollout(key_rollout, policy, params, graphs, features, batch,
+                             max_steps=config.max_steps, mode="sample", teacher=config.teacher,
+                             angle_repeat=config.angle_repeat)
+    valid = batch.valid.astype(jnp.float32)
+    reward = episode_reward(key_critical, config.rl.reward, graphs, state, batch,
+                            threshold=config.threshold,
+                            critical_points=config.rl.critical_points,
+                            focal_weight=config.rl.focal_weight)
+    baseline = _masked_mean(reward, valid)
+    advantage = jax.lax.stop_gradient(reward - baseline)
+    log_p = _log_probs(records)
+    taken = jnp.take_along_axis(log_p, records.action[..., None], axis=-1)[..., 0]
+    live = records.live.astype(jnp.float32) * valid[None, :]
+    policy_term = -((taken * live).sum(0) * advantage).sum() / jnp.maximum(valid.sum(), 1.0)
+    probs = jnp.exp(log_p)
+    entropy = -(jnp.where(records.candidate_mask, probs * log_p, 0.0)).sum(-1)
+    entropy_term = _masked_mean(entropy, live)
+    loss = policy_term - config.rl.entropy_weight * entropy_term
+    if config.rl.il_weight:
+        loss = loss + config.rl.il_weight * imitation_nll(records, batch.valid)
+    success = metrics.within(
+        graphs.distances[batch.scan_index, state.node,
+                         batch.path[jnp.arange(batch.path.shape[0]), batch.path_length - 1]],
+        config.threshold)
+    return loss, {"loss": loss, "reward": baseline, "entropy": entropy_term,
+                  "sr": _masked_mean(success.astype(jnp.float32), valid)}
+
+
+# ----------------------------------------------------------------------------- updates
+
+
+def update(runner: RunnerState, active, *, phase: str, policy: Policy, graphs, features,
+           data: TrainData, config: TrainConfig):
+    """One iteration: sample a batch, take a gradient step (skipped when `active` is False)."""
+    key, key_batch, key_loss = jax.random.split(runner.key, 3)
+    batch = sample_batch(key_batch, data, config.batch_size)
+    loss_fn = il_loss if phase == "il" else rl_loss
+    grads, info = jax.grad(
+        functools.partial(loss_fn, policy=policy, graphs=graphs, features=features,
+                          config=config), has_aux=True)(runner.params, key_loss, batch)
+    updates, opt_state = make_optimizer(config).update(grads, runner.opt_state, runner.params)
+    params = optax.apply_updates(runner.params, updates)
+    keep = lambda new, old: jax.tree_util.tree_map(  # noqa: E731
+        lambda a, b: jnp.where(active, a, b), new, old)
+    info = dict(info, grad_norm=optax.tree.norm(grads))
+    new = RunnerState(params=keep(params, runner.params), opt_state=keep(opt_state,
+                                                                          runner.opt_state),
+                      key=jnp.where(active, key, runner.key),
+                      step=runner.step + active.astype(jnp.int32))
+    return new, info
+
+
+@functools.partial(jax.jit, static_argnames=("phase", "policy", "config"), donate_argnums=(0,))
+def run_chunk(runner: RunnerState, remaining, *, phase: str, policy: Policy, graphs, features,
+              data: TrainData, config: TrainConfig):
+    """`config.chunk` iterations as one `lax.scan`; iterations past `remaining` are skipped.
+
+    Skipping (rather than a shorter scan) keeps one compiled program per phase whatever the
+    phase length. Returns the new runner and per-iteration metrics `[chunk]`.
+    """
+    step = functools.partial(update, phase=phase, policy=policy, graphs=graphs,
+                             features=features, data=data, config=config)
+
+    def body(runner, i):
+        active = i < remaining
+        runner, info = step(runner, active)
+        return runner, dict(info, active=active)
+
+    return jax.lax.scan(body, runner, jnp.arange(config.chunk))

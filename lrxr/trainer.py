@@ -1,0 +1,233 @@
+"""The host side of training: chunks, validation, checkpoints, logs and resume.
+
+`make_train(config, setup, out_dir)` returns `train(key=None, *, resume=True, stop_at=None)`.
+Each call of the jitted `lrxr.train.run_chunk` runs `config.chunk` updates on the device; between
+chunks the host logs the chunk's mean metrics (JSON Lines, optional TensorBoard, a progress
+bar), validates every `eval_every` iterations and at the end of each phase (standard metrics,
+and re-initialization metrics for splits with sub-paths), and saves orbax checkpoints (the last
+`keep_last` and the best by `best_metric`). With `resume=True` a run picks up from the newest
+intact checkpoint in `out_dir` and, because the runner's PRNG key drives both the data order and
+every sample, ends with exactly the parameters of an uninterrupted run.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import time
+from collections.abc import Mapping, Sequence
+from pathlib import Path
+from typing import Any
+
+import jax
+import numpy as np
+
+from lrxr import evaluation
+from lrxr.checkpoint import Checkpointer
+from lrxr.data.batching import PaddingBudget, make_batch
+from lrxr.data.vocab import Vocab
+from lrxr.metrics_log import MetricsLogger, Progress
+from lrxr.policy import PolicyConfig, init_policy, make_policy
+from lrxr.train import RunnerState, TrainConfig, init_runner, make_train_data, run_chunk
+
+
+@dataclasses.dataclass(frozen=True)
+class LoopConfig:
+    """How often the host validates, checkpoints and logs (in iterations)."""
+
+    eval_every: int = 2000
+    keep_last: int = 3
+    best_metric: str = "val_unseen/sr"
+    best_mode: str = "max"
+    eval_batch_size: int = 64
+    eval_max_episodes: int | None = None  # validate on a prefix of each split (faster)
+    reinit_patience: int = 10
+    tensorboard: bool = False
+    progress: bool | None = None  # None: a bar when stderr is a terminal
+
+
+@dataclasses.dataclass
+class TrainSetup:
+    """Everything a run reads, prepared on the host.
+
+    Attributes:
+      graphs: the `GraphSet` of every scan the episodes use.
+      features: a `FeatureTable` aligned with `graphs`, or None (angle features only).
+      sources: training episodes by source name (e.g. "sub", "synthesized", "complete").
+      weights: mixing weight of each source (a batch draws a source with this probability);
+        None: every episode equally likely.
+      validation: validation episodes by split name.
+      vocab, budget: tokenization and the padding budget shared by all splits.
+      policy_config: the model; `embeddings` optionally initialises its word embeddings.
+    """
+
+    graphs: Any
+    features: Any
+    sources: Mapping[str, Sequence]
+    weights: Mapping[str, float] | None
+    validation: Mapping[str, Sequence]
+    vocab: Vocab
+    budget: PaddingBudget
+    policy_config: PolicyConfig
+    embeddings: np.ndarray | None = None
+
+
+@dataclasses.dataclass
+class TrainResult:
+    runner: RunnerState
+    graphdef: Any
+    history: list[dict]  # one record per validation: step, phase, "split/metric" values
+    best_step: int | None
+    out_dir: Path | None
+    seconds: float
+
+
+def _episode_weights(sources: Mapping[str, Sequence], weights: Mapping[str, float] | None):
+    episodes, per_episode = [], []
+    for name, items in sources.items():
+        items = list(items)
+        if not items:
+            continue
+        w = 1.0 if weights is None else float(weights.get(name, 0.0))
+        if w < 0:
+            raise ValueError(f"weights[{name!r}] must be >= 0, got {w}")
+        episodes.extend(items)
+        per_episode.extend([w if weights is None else w / len(items)] * len(items))
+    if weights is not None:
+        unknown = set(weights) - set(sources)
+        if unknown:
+            raise ValueError(f"weights name sources that do not exist: {sorted(unknown)}")
+    return episodes, np.asarray(per_episode)
+
+
+def validate(key, policy, params, setup: TrainSetup, loop: LoopConfig, config: TrainConfig,
+             device_graphs=None) -> dict[str, float]:
+    """Standard (and, where sub-paths exist, re-initialization) metrics of every split."""
+    results: dict[str, float] = {}
+    for i, (split, episodes) in enumerate(setup.validation.items()):
+        episodes = list(episodes)[: loop.eval_max_episodes]
+        if not episodes:
+            continue
+        key_split = jax.random.fold_in(key, i)
+        standard = evaluation.evaluate(
+            key_split, policy, params, setup.graphs, setup.features, episodes, setup.vocab,
+            setup.budget, batch_size=loop.eval_batch_size, max_steps=config.max_steps,
+            teacher=config.teacher, threshold=config.threshold,
+            angle_repeat=config.angle_repeat, device_graphs=device_graphs)
+        results.update({f"{split}/{k}": v for k, v in standard.metrics.items()})
+        if all(e.sub_paths is not None for e in episodes):
+            reinit = evaluation.evaluate_reinit(
+                key_split, policy, params, setup.graphs, setup.features, episodes, setup.vocab,
+                setup.budget, batch_size=loop.eval_batch_size, patience=loop.reinit_patience,
+                threshold=config.threshold, teacher=config.teacher,
+                angle_repeat=config.angle_repeat, device_graphs=device_graphs)
+            results.update({f"{split}/{k}": v for k, v in reinit.metrics.items()})
+    return results
+
+
+def make_train(config: TrainConfig, setup: TrainSetup, out_dir: str | Path | None = None, *,
+               loop: LoopConfig = LoopConfig(), run_config: Any = None):
+    """Builds `train(key=None, *, resume=True, stop_at=None) -> TrainResult`.
+
+    Args:
+      config: optimisation, IL and RL settings (static for the jitted chunks).
+      setup: data, vocabulary and model (see `TrainSetup`).
+      out_dir: where checkpoints (`checkpoints/`), `metrics.jsonl` and `config.json` go;
+        None trains in memory only (no resume).
+      loop: validation / checkpoint / logging cadence.
+      run_config: the whole experiment config to store in `config.json` (default `config`).
+    """
+    out = Path(out_dir) if out_dir is not None else None
+    graphdef, initial_params = init_policy(jax.random.PRNGKey(config.seed + 1),
+                                           setup.policy_config, embeddings=setup.embeddings)
+    train_policy = make_policy(graphdef, train=True)
+    eval_policy = make_policy(graphdef, train=False)
+    episodes, weights = _episode_weights(setup.sources, setup.weights)
+    data = make_train_data(make_batch(episodes, setup.graphs, setup.vocab, setup.budget),
+                           weights)
+    device_graphs = jax.device_put(setup.graphs)
+    features = jax.device_put(setup.features) if setup.features is not None else None
+    phases = [("il", config.il.iterations), ("rl", config.rl.iterations)]
+    total = sum(n for _, n in phases)
+
+    def train(key=None, *, resume: bool = True, stop_at: int | None = None) -> TrainResult:
+        """Runs (or continues) the whole schedule; `stop_at` stops early at that iteration
+        (rounded up to a chunk), as a crash would, leaving a checkpoint behind."""
+        started = time.perf_counter()
+        key = jax.random.PRNGKey(config.seed) if key is None else key
+        runner = init_runner(key, initial_params, config)
+        checkpointer = logger = None
+        if out is not None:
+            checkpointer = Checkpointer(out / "checkpoints", keep_last=loop.keep_last,
+                                        best_metric=loop.best_metric,
+                                        best_mode=loop.best_mode,
+                                        config=run_config if run_config is not None else config)
+            restored = checkpointer.restore_latest(runner) if resume else None
+            if restored is not None:
+                runner = restored.state
+            logger = MetricsLogger(out / "metrics.jsonl",
+                                   resume_step=int(runner.step) if resume else None,
+                                   overwrite=not resume, tensorboard=loop.tensorboard)
+        history: list[dict] = []
+        progress = Progress(total=total, desc="train", initial=int(runner.step),
+                            disable=None if loop.progress is None else not loop.progress)
+        eval_key = jax.random.fold_in(jax.random.PRNGKey(config.seed), 7)
+
+        def evaluate_now(step: int, phase: str):
+            values = validate(jax.random.fold_in(eval_key, step), eval_policy, runner.params,
+                              setup, loop, config, device_graphs)
+            record = {"step": step, "phase": phase, **values}
+            history.append(record)
+            if logger is not None:
+                logger.log(step, values, phase=f"{phase}/eval")
+            shown = {k: v for k, v in values.items() if k.endswith(("/sr", "/spl", "/sa"))}
+            progress.write(f"step {step} ({phase}) " + " ".join(
+                f"{k}={v:.3f}" for k, v in shown.items()))
+            return values
+
+        try:
+            phase_start = 0
+            for phase, iterations in phases:
+                phase_end = phase_start + iterations
+                step = int(runner.step)
+                while step < phase_end:
+                    remaining = np.int32(phase_end - step)
+                    runner, info = run_chunk(runner, remaining, phase=phase,
+                                             policy=train_policy, graphs=device_graphs,
+                                             features=features, data=data, config=config)
+                    info = jax.device_get(info)
+                    active = info.pop("active")
+                    means = {k: float(np.mean(v[active])) for k, v in info.items()}
+                    new_step = int(runner.step)
+                    progress.update(new_step - step, loss=means["loss"],
+                                    reward=means["reward"], sr=means["sr"])
+                    if logger is not None:
+                        logger.log(new_step, means, phase=phase)
+                    crossed_eval = (new_step // loop.eval_every) > (step // loop.eval_every)
+                    step = new_step
+                    values = None
+                    if crossed_eval or step == phase_end:
+                        values = evaluate_now(step, phase)
+                    if checkpointer is not None:
+                        checkpointer.save(step, runner, metrics=values,
+                                          data_state={"phase": phase, "step": step})
+                    if stop_at is not None and step >= stop_at:
+                        return _result(runner, graphdef, history, checkpointer, out, started)
+                phase_start = phase_end
+        finally:
+            progress.close()
+            if logger is not None:
+                logger.close()
+        return _result(runner, graphdef, history, checkpointer, out, started)
+
+    train.graphdef = graphdef
+    train.initial_params = initial_params
+    train.eval_policy = eval_policy
+    return train
+
+
+def _result(runner, graphdef, history, checkpointer, out, started) -> TrainResult:
+    best = checkpointer.best_step() if checkpointer is not None else None
+    if checkpointer is not None:
+        checkpointer.close()
+    return TrainResult(runner=runner, graphdef=graphdef, history=history, best_step=best,
+                       out_dir=out, seconds=time.perf_counter() - started)

@@ -1,0 +1,153 @@
+"""Training: IL learns, REINFORCE pushes the right way, resume is exact, runs are deterministic."""
+
+from __future__ import annotations
+
+import dataclasses
+
+import chex
+import jax
+import jax.numpy as jnp
+import numpy as np
+import pytest
+
+from lrxr import train as train_lib
+from lrxr.data import PaddingBudget, build_vocab, complete_pairs, load_landmark_rxr, sub_pairs
+from lrxr.data.batching import make_batch
+from lrxr.data.episode import Episode
+from lrxr.features import load_hdf5
+from lrxr.graphs import graph_from_records, load_graphs, stack_graphs
+from lrxr.policy import PolicyConfig
+from lrxr.rollout import Policy
+from lrxr.synthetic import WorldConfig, WorldFiles, generate_world
+from lrxr.train import ILConfig, RLConfig, TrainConfig
+from lrxr.trainer import LoopConfig, TrainSetup, make_train
+
+
+@pytest.fixture(scope="module")
+def tiny_setup(tmp_path_factory):
+    root = generate_world(tmp_path_factory.mktemp("world") / "tiny", WorldConfig.tiny())
+    files = WorldFiles(root)
+    graphs = load_graphs(files.connectivity_dir)
+    features = load_hdf5(files.features, graphs)
+    train_eps = load_landmark_rxr(files.landmark_rxr("train"), graphs)
+    val = load_landmark_rxr(files.landmark_rxr("val_unseen"), graphs)[:8]
+    vocab = build_vocab([e.instruction for e in train_eps], min_count=1)
+    sources = {"sub": sub_pairs(train_eps, graphs=graphs), "complete": complete_pairs(train_eps)}
+    budget = PaddingBudget.from_episodes([*sources["sub"], *sources["complete"], *val], vocab)
+    policy = PolicyConfig.small(vocab_size=len(vocab.words),
+                                feature_size=features.feature_size + 8, angle_size=8,
+                                dropout=0.1)
+    return TrainSetup(graphs=graphs, features=features, sources=sources,
+                      weights={"sub": 1.0, "complete": 1.0}, validation={"val_unseen": val},
+                      vocab=vocab, budget=budget, policy_config=policy)
+
+
+TINY = TrainConfig(batch_size=8, learning_rate=3e-3, max_steps=8, chunk=5, angle_repeat=2,
+                   il=ILConfig(iterations=10), rl=RLConfig(iterations=5, reward="focal_soft"))
+LOOP = LoopConfig(eval_every=1000, eval_batch_size=8, progress=False)
+
+
+def _params_equal(a, b):
+    chex.assert_trees_all_equal(jax.device_get(a), jax.device_get(b))
+
+
+def test_resume_after_a_crash_ends_with_the_same_parameters(tiny_setup, tmp_path):
+    uninterrupted = make_train(TINY, tiny_setup, tmp_path / "a", loop=LOOP)(resume=False)
+    crashed = make_train(TINY, tiny_setup, tmp_path / "b", loop=LOOP)
+    partial = crashed(resume=False, stop_at=5)
+    assert int(partial.runner.step) == 5
+    resumed = make_train(TINY, tiny_setup, tmp_path / "b", loop=LOOP)(resume=True)
+    assert int(resumed.runner.step) == 15
+    _params_equal(resumed.runner.params, uninterrupted.runner.params)
+    np.testing.assert_array_equal(resumed.runner.key, uninterrupted.runner.key)
+    # The final validation is the same number too (one per phase end: IL at 10, RL at 15).
+    assert resumed.history[-1] == uninterrupted.history[-1]
+
+
+def test_same_seed_same_metrics_and_one_compile_per_phase(tiny_setup):
+    before = train_lib.run_chunk._cache_size()
+    first = make_train(TINY, tiny_setup, None, loop=LOOP)(resume=False)
+    second = make_train(TINY, tiny_setup, None, loop=LOOP)(resume=False)
+    assert first.history == second.history
+    _params_equal(first.runner.params, second.runner.params)
+    assert all(np.isfinite(v) for r in first.history for v in r.values()
+               if isinstance(v, float))
+    # IL and RL each compile once; the second run (same shapes and policy) compiles nothing.
+    assert train_lib.run_chunk._cache_size() - before <= 2
+
+
+def test_imitation_loss_decreases_on_a_fixed_dataset(tiny_setup):
+    config = dataclasses.replace(TINY, batch_size=16, chunk=20, learning_rate=5e-3,
+                                 il=ILConfig(iterations=60, forcing="teacher"),
+                                 rl=RLConfig(iterations=0))
+    setup = dataclasses.replace(tiny_setup, sources={"complete": tiny_setup.sources["complete"]
+                                                     [:16]}, weights=None)
+    train = make_train(config, setup, None, loop=dataclasses.replace(LOOP, eval_every=10**6))
+    from lrxr.trainer import _episode_weights  # the same data the trainer samples from
+
+    episodes, weights = _episode_weights(setup.sources, setup.weights)
+    data = train_lib.make_train_data(make_batch(episodes, setup.graphs, setup.vocab,
+                                                setup.budget), weights)
+    from lrxr.policy import make_policy
+
+    policy = make_policy(train.graphdef, train=True)
+    runner = train_lib.init_runner(jax.random.PRNGKey(0), train.initial_params, config)
+    losses = []
+    for _ in range(3):
+        runner, info = train_lib.run_chunk(
+            runner, np.int32(60), phase="il", policy=policy, graphs=jax.device_put(setup.graphs),
+            features=jax.device_put(setup.features), data=data, config=config)
+        losses.append(float(np.mean(info["loss"])))
+    assert losses[2] < losses[0] * 0.8, losses
+
+
+# ---------------------------------------------------------------- REINFORCE on a one-step bandit
+
+
+@pytest.fixture(scope="module")
+def star():
+    """A centre with four arms, 4 m long: only the +y arm ends at the goal."""
+    names = ["c", "n", "e", "s", "w"]
+    offsets = {"c": (0, 0), "n": (0, 4), "e": (4, 0), "s": (0, -4), "w": (-4, 0)}
+    records = []
+    for name in names:
+        pose = np.eye(4)
+        pose[0, 3], pose[1, 3] = offsets[name]
+        row = [(name == "c") != (other == "c") for other in names]
+        records.append({"image_id": name, "pose": pose.reshape(-1).tolist(), "included": True,
+                        "visible": row, "unobstructed": row, "height": 1.5})
+    graphs = stack_graphs([graph_from_records(records, scan="star")])
+    episode = Episode(instruction_id="go_n", path_id=0, scan="star", path=("c", "n"),
+                      heading=0.0, instruction="go north", sub_instructions=None,
+                      sub_paths=None, split="train", source="synthetic", kind="complete")
+    vocab = build_vocab(["go north"], min_count=1)
+    batch = make_batch([episode] * 256, graphs, vocab,
+                       PaddingBudget(max_tokens=4, max_path=2, max_landmarks=1))
+    return graphs, batch
+
+
+def _bandit_act(params, state, observation, key):
+    del key
+    return state, jnp.where(observation.candidate_mask, params["logits"], -jnp.inf)
+
+
+BANDIT = Policy(start=lambda params, tokens, length, key: jnp.zeros(()), act=_bandit_act)
+
+
+@pytest.mark.parametrize("reward", ["goal", "fidelity", "focal_soft", "focal_hard"])
+def test_reinforce_gradient_favours_the_rewarded_arm(star, reward):
+    graphs, batch = star
+    graphs = jax.device_put(graphs)
+    config = TrainConfig(batch_size=256, max_steps=1, angle_repeat=1,
+                         rl=RLConfig(reward=reward, critical_points=1))
+    params = {"logits": jnp.zeros(graphs.max_degree + 1)}
+    north = int(np.flatnonzero(np.asarray(graphs.neighbors[0, 0]) == 1)[0])
+    grads, info = jax.grad(train_lib.rl_loss, has_aux=True)(
+        params, jax.random.PRNGKey(0), batch, policy=BANDIT, graphs=graphs, features=None,
+        config=config)
+    g = np.asarray(grads["logits"])
+    # Gradient descent raises the logit of the arm that reaches the goal and lowers the others.
+    assert g[north] < 0
+    others = [k for k in range(4) if k != north]
+    assert (g[others] > 0).all()
+    assert np.isfinite(float(info["loss"]))
