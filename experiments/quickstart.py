@@ -164,31 +164,16 @@ def draw(out: Path, setup: TrainSetup, root: Path, episodes, reinit_result) -> P
     return path
 
 
-def main(argv=None) -> int:
-    parser = argparse.ArgumentParser(description=__doc__,
-                                     formatter_class=argparse.RawDescriptionHelpFormatter)
-    parser.add_argument("--fast", action="store_true", help="a ~1 minute run")
-    parser.add_argument("--out", type=Path, help="output folder (default runs/quickstart-*)")
-    parser.add_argument("--shuffle-instructions", action="store_true",
-                        help="language ablation: instructions shuffled across episodes")
-    parser.add_argument("--resume", action="store_true",
-                        help="continue the run in --out from its latest checkpoint")
-    args, rest = parser.parse_known_args(argv)
-    base = fast_config() if args.fast else QuickstartConfig()
-    if args.shuffle_instructions:
-        base = dataclasses.replace(base, shuffle_instructions=True)
-    config = config_lib.parse_cli(rest, base)
+def run(config: QuickstartConfig, out: Path, *, resume: bool = False, log=print) -> dict:
+    """The whole quickstart into `out`; returns the `metrics.json` summary plus, under the keys
+    `"train_result"` and `"setup"`, the trained runner and the data it used."""
     started = time.perf_counter()
-    stamp = time.strftime("%Y%m%d-%H%M%S")
-    out = args.out or Path("runs") / f"quickstart-{'fast-' if args.fast else ''}{stamp}"
+
+    def say(message: str) -> None:
+        log(f"[{time.perf_counter() - started:6.1f}s] {message}")
+
     out.mkdir(parents=True, exist_ok=True)
-    jax.config.update("jax_compilation_cache_dir",
-                      os.environ.get("LRXR_JAX_CACHE", str(Path.home() / ".cache/lrxr/jax")))
-
-    def log(message: str) -> None:
-        print(f"[{time.perf_counter() - started:6.1f}s] {message}", flush=True)
-
-    root, graphs, features, splits = load_world(config, log)
+    root, graphs, features, splits = load_world(config, say)
     train_eps = splits["train"]
     sources = {"sub": sub_pairs(train_eps, graphs=graphs),
                "synthesized": synthesized_pairs(train_eps, graphs=graphs),
@@ -207,16 +192,16 @@ def main(argv=None) -> int:
         weights=dict(zip(("sub", "synthesized", "complete"), config.weights, strict=True)),
         validation={"val_seen": splits["val_seen"], "val_unseen": splits["val_unseen"]},
         vocab=vocab, budget=budget, policy_config=policy_config)
-    log(f"data: {', '.join(f'{k} {len(v)}' for k, v in sources.items())} training pairs; "
+    say(f"data: {', '.join(f'{k} {len(v)}' for k, v in sources.items())} training pairs; "
         f"val_seen {len(splits['val_seen'])}, val_unseen {len(splits['val_unseen'])}; "
         f"vocabulary {len(vocab.words)}; budget {budget}")
 
     train = make_train(config.train, setup, out, loop=config.loop, run_config=config)
-    log(f"model: {count_parameters(jax.tree_util.tree_leaves(train.initial_params)):,} "
-        f"parameters; IL {config.train.il.iterations} + RL {config.train.rl.iterations} "
-        f"iterations at batch {config.train.batch_size}")
-    result = train(resume=args.resume)
-    log(f"trained in {result.seconds:.0f}s")
+    say(f"model: {count_parameters(train.initial_params):,} parameters; "
+        f"IL {config.train.il.iterations} + RL {config.train.rl.iterations} iterations at "
+        f"batch {config.train.batch_size}")
+    result = train(resume=resume)
+    say(f"trained in {result.seconds:.0f}s; evaluating")
 
     key = jax.random.PRNGKey(config.train.seed + 100)
     agents = {"lrxr (IL+RL)": (train.eval_policy, result.runner.params),
@@ -236,27 +221,52 @@ def main(argv=None) -> int:
     il_sr = il_end[-1]["val_unseen/sr"] if il_end else float("nan")
     rl_sr = results["val_unseen"]["lrxr (IL+RL)"]["sr"]
     plot_path = draw(out, setup, root, splits["val_unseen"], reinit_unseen)
-    seconds = time.perf_counter() - started
     summary = {
         "results": results,
         "il_phase_val_unseen_sr": il_sr,
         "rl_phase_val_unseen_sr": rl_sr,
-        "wall_time_s": seconds,
+        "wall_time_s": time.perf_counter() - started,
         "best_step": result.best_step,
         "world": str(root),
+        "plot": str(plot_path),
         "config": config_lib.to_dict(config),
         "history": result.history,
     }
     (out / "metrics.json").write_text(json.dumps(summary, indent=2, default=float))
+    return {**summary, "train_result": result, "setup": setup}
+
+
+def main(argv=None) -> int:
+    parser = argparse.ArgumentParser(description=__doc__,
+                                     formatter_class=argparse.RawDescriptionHelpFormatter)
+    parser.add_argument("--fast", action="store_true", help="a ~1 minute run")
+    parser.add_argument("--out", type=Path, help="output folder (default runs/quickstart-*)")
+    parser.add_argument("--shuffle-instructions", action="store_true",
+                        help="language ablation: instructions shuffled across episodes")
+    parser.add_argument("--resume", action="store_true",
+                        help="continue the run in --out from its latest checkpoint")
+    args, rest = parser.parse_known_args(argv)
+    base = fast_config() if args.fast else QuickstartConfig()
+    if args.shuffle_instructions:
+        base = dataclasses.replace(base, shuffle_instructions=True)
+    config = config_lib.parse_cli(rest, base)
+    stamp = time.strftime("%Y%m%d-%H%M%S")
+    out = args.out or Path("runs") / f"quickstart-{'fast-' if args.fast else ''}{stamp}"
+    summary = run(config, out, resume=args.resume, log=lambda m: print(m, flush=True))
+    results = summary["results"]
     print()
     print(results_table(results))
     print()
-    print(f"val_unseen SR after IL: {il_sr:.3f}, after RL: {rl_sr:.3f}; random agent: "
+    print(f"val_unseen SR after IL: {summary['il_phase_val_unseen_sr']:.3f}, after RL: "
+          f"{summary['rl_phase_val_unseen_sr']:.3f}; random agent: "
           f"{results['val_unseen']['random']['sr']:.3f}")
-    print(f"wall time {seconds:.0f}s; outputs in {out}/ (checkpoints/, metrics.json, "
-          f"metrics.jsonl, {plot_path.name})")
+    print(f"wall time {summary['wall_time_s']:.0f}s; outputs in {out}/ (checkpoints/, "
+          f"metrics.json, metrics.jsonl, {Path(summary['plot']).name})")
     return 0
 
 
 if __name__ == "__main__":
+    # Compiled programs are reused across runs (the second quickstart starts much faster).
+    jax.config.update("jax_compilation_cache_dir",
+                      os.environ.get("LRXR_JAX_CACHE", str(Path.home() / ".cache/lrxr/jax")))
     sys.exit(main())

@@ -1,3 +1,36 @@
-"""lrxr: Vision-and-Language Navigation with fine-grained landmark supervision, in JAX/Flax."""
+"""lrxr: Vision-and-Language Navigation with fine-grained landmark supervision, in JAX/Flax.
+
+The submodules, each one concept (see docs/architecture.md):
+
+- `lrxr.graphs`: Matterport3D connectivity graphs as padded tensors, shortest paths, next hops.
+- `lrxr.data`: the `Episode` record, loaders (R2R, RxR, Landmark-RxR, FG-R2R), validation,
+  sub / synthesized / complete pairs, vocabulary, batching, dataset statistics.
+- `lrxr.features`: panoramic feature tables (TSV, HDF5, geometric), angle features.
+- `lrxr.env`: the pure functional environment (reset / step / observe / teacher).
+- `lrxr.metrics`, `lrxr.rewards`: jitted DTW family, SR, SPL, CLS; goal, fidelity and focal
+  rewards.
+- `lrxr.rollout`, `lrxr.evaluation`, `lrxr.baselines`: batched rollouts, standard and
+  re-initialization evaluation, reference agents.
+- `lrxr.policy`, `lrxr.train`, `lrxr.trainer`: the NNX follower, IL-then-REINFORCE updates,
+  the host training loop.
+- `lrxr.checkpoint`, `lrxr.metrics_log`, `lrxr.config`, `lrxr.plots`: infrastructure.
+- `lrxr.synthetic`: the generated Landmark world used by the quickstart and the tests.
+
+Submodules are imported on first use (`lrxr.metrics` works after `import lrxr`).
+"""
+
+import importlib
 
 __version__ = "0.1.0"
+
+__all__ = [
+    "baselines", "checkpoint", "config", "data", "env", "evaluation", "features", "graphs",
+    "metrics", "metrics_log", "plots", "policy", "rewards", "rollout", "synthetic", "train",
+    "trainer",
+]
+
+
+def __getattr__(name: str):
+    if name in __all__:
+        return importlib.import_module(f"lrxr.{name}")
+    raise AttributeError(f"module 'lrxr' has no attribute {name!r}")
