@@ -25,7 +25,7 @@ from lrxr import evaluation
 from lrxr.checkpoint import Checkpointer
 from lrxr.data.batching import PaddingBudget, make_batch
 from lrxr.data.vocab import Vocab
-from lrxr.metrics_log import MetricsLogger, Progress
+from lrxr.metrics_log import MetricsLogger, Progress, format_table
 from lrxr.policy import PolicyConfig, init_policy, make_policy
 from lrxr.train import RunnerState, TrainConfig, init_runner, make_train_data, run_chunk
 
@@ -43,6 +43,7 @@ class LoopConfig:
     reinit_patience: int = 10
     tensorboard: bool = False
     progress: bool | None = None  # None: a bar when stderr is a terminal
+    summary: bool = True  # print the validation history as a table at the end
 
 
 @dataclasses.dataclass
@@ -217,12 +218,30 @@ def make_train(config: TrainConfig, setup: TrainSetup, out_dir: str | Path | Non
             progress.close()
             if logger is not None:
                 logger.close()
+        if history and loop.summary:
+            print(summary_table(history), flush=True)
         return _result(runner, graphdef, history, checkpointer, out, started)
 
     train.graphdef = graphdef
     train.initial_params = initial_params
     train.eval_policy = eval_policy
     return train
+
+
+SUMMARY_METRICS = ("sr", "spl", "ndtw", "sdtw", "sa", "ssa", "ln")
+
+
+def summary_table(history: Sequence[Mapping[str, Any]]) -> str:
+    """The validations of a run as one row per (step, split)."""
+    rows = []
+    for record in history:
+        splits = sorted({k.split("/")[0] for k in record if "/" in k})
+        for split in splits:
+            rows.append({"step": record["step"], "phase": record["phase"], "split": split,
+                         **{m.upper(): record.get(f"{split}/{m}", float("nan"))
+                            for m in SUMMARY_METRICS}})
+    return format_table(rows, ["step", "phase", "split", *[m.upper() for m in SUMMARY_METRICS]],
+                        title="validation during training")
 
 
 def _result(runner, graphdef, history, checkpointer, out, started) -> TrainResult:
