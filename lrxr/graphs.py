@@ -82,7 +82,8 @@ def _index_map(ids: tuple[str, ...]) -> dict[str, int]:
     return entry[1]
 
 
-def _read_connectivity(path: Path) -> list[dict]:
+def read_connectivity(path: Path) -> list[dict]:
+    """The viewpoint records of one `<scan>_connectivity.json`, checked (raises `GraphError`)."""
     try:
         with open(path) as f:
             records = json.load(f)
@@ -183,7 +184,7 @@ def load_graph(path: str | os.PathLike) -> NavGraph:
     """Loads one `<scan>_connectivity.json` into a `NavGraph`."""
     path = Path(path)
     scan = path.name.removesuffix("_connectivity.json")
-    return graph_from_records(_read_connectivity(path), scan=scan, source=str(path))
+    return graph_from_records(read_connectivity(path), scan=scan, source=str(path))
 
 
 @struct.dataclass

@@ -11,7 +11,6 @@ the view facing a candidate, so a neighbour's candidate feature always sees that
 
 from __future__ import annotations
 
-import json
 import os
 from pathlib import Path
 
@@ -19,7 +18,7 @@ import numpy as np
 
 from lrxr.features.table import FeatureError, FeatureTable, allocate_table
 from lrxr.features.views import NUM_VIEWS, _view_index
-from lrxr.graphs import GraphSet
+from lrxr.graphs import GraphError, GraphSet, read_connectivity
 
 GEOMETRIC_CHANNELS = (
     "count",
@@ -163,6 +162,10 @@ def load_visibility(connectivity_dir: str | os.PathLike, graphs: GraphSet) -> np
     Returns:
       `[S, N, N]` bool, `visible[s, i, j]`: viewpoint `j` can be seen from viewpoint `i`
       (not necessarily symmetric); False for padded nodes and on the diagonal.
+
+    Raises:
+      FeatureError: a file is missing or malformed (checked by `lrxr.graphs.read_connectivity`,
+        as `load_graph` checks it), lacks a viewpoint of the graphs or its `visible` flags.
     """
     root = Path(connectivity_dir)
     n_max = graphs.max_nodes
@@ -170,12 +173,9 @@ def load_visibility(connectivity_dir: str | os.PathLike, graphs: GraphSet) -> np
     for s, scan in enumerate(graphs.scans):
         path = root / f"{scan}_connectivity.json"
         try:
-            with open(path) as f:
-                records = json.load(f)
-        except FileNotFoundError:
-            raise FeatureError(f"{path}: connectivity file not found") from None
-        except json.JSONDecodeError as e:
-            raise FeatureError(f"{path}: malformed JSON ({e})") from None
+            records = read_connectivity(path)
+        except GraphError as e:
+            raise FeatureError(str(e)) from None
         position = {str(r.get("image_id")): k for k, r in enumerate(records)}
         ids = graphs.viewpoint_ids[s]
         try:
