@@ -10,7 +10,9 @@ between scans), so one shared ``[N, N]`` table serves the whole batch.
    the 3-D viewpoint positions (Euclidean cell cost, a different metric: a speed baseline of
    an optimized C DTW; install with ``pip install -e .[bench]``).
 3. ``lrxr``: ``jax.jit(lrxr.metrics.dtw)`` on batches of 256, 4096 and 65536 pairs; compile
-   time is reported separately from the steady-state time.
+   time is reported separately from the steady-state time. Batches above
+   ``lrxr.metrics._CHUNK`` are length-bucketed inside the jitted computation (one compile
+   holds every bucket shape's kernel, hence the longer compile of those rows).
 
 Usage: ``python benchmarks/dtw.py [--json PATH] [--batches 256,4096,65536]``.
 """
@@ -169,7 +171,8 @@ def main(argv=None):
             entry["x_dtaidistance"] = entry["pairs_per_s"] / dtai["pairs_per_s"]
     print(
         f"jax {jax.__version__} on {jax.devices()[0].platform} ({os.cpu_count()} CPUs), "
-        f"scans {args.scans}, walks of 4-32 nodes, {distances.shape[0]} nodes"
+        f"scans {args.scans}, walks of 4-32 nodes, {distances.shape[0]} nodes, "
+        f"load average {os.getloadavg()[0]:.2f}"
     )
     print_table(
         rows,

@@ -18,9 +18,12 @@ Shapes:
 Results are ``[B]`` float32 and never NaN for valid input (length-1 trajectories, identical
 trajectories, unreachable pairs): unreachable nodes give an infinite DTW, hence nDTW ``0``.
 
-The dynamic-time-warping recurrence runs as a wavefront over anti-diagonals: a
-``lax.scan`` of ``L_q + L_r + 1`` steps, each updating a whole anti-diagonal for the whole
-batch at once (a ``custom_vmap`` rule turns the per-episode core into one batch-last scan).
+The dynamic-time-warping recurrence runs as a wavefront over anti-diagonals, each scan step
+updating whole anti-diagonals for a whole chunk of episodes at once (a ``custom_vmap`` rule
+turns the per-episode core into batch-last kernels). Batches larger than ``_CHUNK`` are
+bucketed by length inside the computation (sorted, chunked, each chunk at the smallest of a
+few static shapes via ``lax.switch``), so the same code path serves concrete and traced
+(``jit``) inputs; see :func:`_wavefront`.
 
 References:
     Ilharco, Jain, Ku, Ie, Baldridge. "General Evaluation for Instruction Conditioned
@@ -112,8 +115,102 @@ def _pair(distances: jax.Array, a: jax.Array, b: jax.Array) -> jax.Array:
 
 
 # --------------------------------------------------------------------------------------
-# DTW: wavefront dynamic programme
+# DTW: in-place anti-diagonal dynamic programme with length buckets
 # --------------------------------------------------------------------------------------
+
+_CHUNK = 256
+"""Episodes per DP kernel call. Larger batches are sorted by length bucket and run as a
+``lax.map`` over chunks of ``_CHUNK`` episodes, each with the smallest bucket shape that fits
+it (cache-resident working set, and ~2x fewer cells for random walks of 4-32 nodes)."""
+
+_BUCKET = 8
+"""Granularity of the static bucket shapes: padded lengths 8, 16, 24, ... up to ``L``."""
+
+
+@functools.cache
+def _parity_tables(rows: int, cols: int):
+    """Static cell tables of the even/odd anti-diagonal layout of a ``[rows, cols]`` DP.
+
+    Cell ``(i, j)`` lies on anti-diagonal ``t = i + j`` at offset ``k = i - j``; ``t`` and ``k``
+    have the same parity. Two arrays indexed by ``k`` hold the DP: ``E`` (even ``k``, written at
+    even ``t``) and ``O`` (odd ``k``). The predecessors of ``(t, k)`` are ``(t - 1, k - 1)``
+    (up), ``(t - 1, k + 1)`` (left), both in the other array, and ``(t - 2, k)`` (diagonal) at
+    the same slot of the same array, so every update is in place: no carried array is copied.
+
+    Returns:
+        even: ``[U, H]`` int32 rows into the flattened ``[rows * cols + 1]`` cost matrix of
+            the cells that ``E`` updates at ``t = 2u`` (``rows * cols``, an ``inf`` row, for
+            slots outside the matrix); odd: the same for ``O`` at ``t = 2u + 1``;
+        origin: slot of ``k = 0`` in ``E`` (holds the virtual ``D[-1, -1] = 0`` at start);
+        final: ``(is_even, slot)`` of the last cell ``(rows - 1, cols - 1)``.
+    """
+    k_lo = -cols  # below the smallest k = -(cols - 1): a permanent inf margin
+    k_lo -= k_lo % 2  # even
+    slots = (rows - k_lo) // 2 + 1  # up to k = rows (margin) for both parities
+    steps = (rows + cols - 2) // 2 + 1  # u = 0 .. covers t = 0 .. rows + cols - 2
+    outside = rows * cols
+
+    def cell(t, k):
+        i, j = (t + k) // 2, (t - k) // 2
+        return i * cols + j if 0 <= i < rows and 0 <= j < cols else outside
+
+    even = np.array(
+        [[cell(2 * u, k_lo + 2 * s) for s in range(slots)] for u in range(steps)], np.int32
+    )
+    odd = np.array(
+        [[cell(2 * u + 1, k_lo + 1 + 2 * s) for s in range(slots)] for u in range(steps)],
+        np.int32,
+    )
+    k_final = rows - cols
+    is_even = (rows + cols) % 2 == 0
+    final = (is_even, (k_final - k_lo) // 2 if is_even else (k_final - k_lo - 1) // 2)
+    return even, odd, -k_lo // 2, final
+
+
+def _dtw_kernel(table, row_offset, col_node, col_weight):
+    """DTW of a chunk of episodes in one static ``[rows, cols]`` shape, batch last.
+
+    Costs are gathered once (``rows * cols`` cells per episode, one flat gather); the DP then
+    runs ``(rows + cols) / 2`` scan steps, each two fused in-place elementwise updates of
+    ``[H, C]`` (see :func:`_parity_tables`) whose cell costs are rows of the gathered matrix.
+
+    Args:
+        table: flat augmented distances (:func:`_augmented_table`).
+        row_offset: ``[rows, C]`` int, flat offset of each prediction cell's table row.
+        col_node: ``[cols, C]`` int, column (node) of each reference cell.
+        col_weight: ``[cols, C]`` cost multipliers of the reference cells.
+
+    Returns:
+        ``[C]``: the DP value of the last cell ``(rows - 1, cols - 1)``.
+    """
+    rows, chunk = row_offset.shape
+    cols = col_node.shape[0]
+    dtype = table.dtype
+    cost = table.at[row_offset[:, None, :] + col_node[None, :, :]].get(mode="promise_in_bounds")
+    cost = (cost * col_weight[None]).reshape(rows * cols, chunk)
+    cost = jnp.concatenate([cost, jnp.full((1, chunk), jnp.inf, dtype)])
+    even, odd, origin, (final_even, final_slot) = _parity_tables(rows, cols)
+    steps, slots = even.shape
+    inf = jnp.full((1, chunk), jnp.inf, dtype)
+    # Cell costs of every step in the parity layout: rows of the cost matrix (a row gather).
+    xs = tuple(
+        cost.at[t.reshape(-1)].get(mode="promise_in_bounds").reshape(steps, slots, chunk)
+        for t in (even, odd)
+    )
+
+    def step(carry, cells):
+        e_tm2, o_tm1 = carry  # E holds anti-diagonal t - 2, O holds t - 1
+        even_u, odd_u = cells  # [H, C] cell costs of t = 2u and t = 2u + 1
+        up_left = jnp.minimum(jnp.concatenate([inf, o_tm1[:-1]]), o_tm1)
+        e_t = even_u + jnp.minimum(up_left, e_tm2)
+        up_left = jnp.minimum(e_t, jnp.concatenate([e_t[1:], inf]))
+        o_t = odd_u + jnp.minimum(up_left, o_tm1)
+        return (e_t, o_t), None
+
+    e_init = jnp.full((slots, chunk), jnp.inf, dtype).at[origin].set(0)  # D[-1, -1] = 0
+    o_init = jnp.full((slots, chunk), jnp.inf, dtype)
+    (e_last, o_last), _ = lax.scan(step, (e_init, o_init), xs)
+    return (e_last if final_even else o_last)[final_slot]
 
 
 def _augmented_table(distances: jax.Array) -> jax.Array:
@@ -130,19 +227,61 @@ def _augmented_table(distances: jax.Array) -> jax.Array:
     return table.at[..., n, n].set(0)
 
 
+def _scan_kernel(table, row_offset, col_node, col_weight, outside):
+    """Same contract as :func:`_dtw_kernel`: a ``lax.scan`` over the ``rows + cols - 1``
+    anti-diagonals laid out ``[rows, C]``, costs gathered inside each step (column
+    ``outside`` of the table for cells off the matrix).
+
+    It computes ~2x the cells of :func:`_dtw_kernel` and copies its two carried
+    anti-diagonals every step, but needs no up-front gather: faster for one small chunk
+    (measured at B = 256), slower for bucketed chunks."""
+    rows, chunk = row_offset.shape
+    cols = col_node.shape[0]
+    dtype = table.dtype
+    steps = rows + cols - 1
+    margin = ((rows - 1, rows - 1), (0, 0))
+    col_node = jnp.pad(col_node, margin, constant_values=-1)[::-1]
+    col_weight = jnp.pad(col_weight, margin, constant_values=1)[::-1]
+    inf = jnp.asarray(jnp.inf, dtype)
+    edge = jnp.full((1, chunk), inf, dtype)
+
+    def step(carry, t):
+        g_tm1, g_tm2 = carry
+        start = steps - 1 - t
+        node_t = lax.dynamic_slice_in_dim(col_node, start, rows)
+        weight_t = lax.dynamic_slice_in_dim(col_weight, start, rows)
+        index = row_offset + jnp.where(node_t < 0, outside, node_t)
+        cost_t = table.at[index].get(mode="promise_in_bounds") * weight_t
+        origin = jnp.where(t == 0, jnp.zeros((), dtype), inf)
+        up = jnp.concatenate([edge, g_tm1[:-1]])
+        diagonal = jnp.concatenate([jnp.full((1, chunk), origin), g_tm2[:-1]])
+        g_t = cost_t + jnp.minimum(jnp.minimum(up, g_tm1), diagonal)
+        return (g_t, g_tm1), None
+
+    init = (jnp.full((rows, chunk), inf, dtype), jnp.full((rows, chunk), inf, dtype))
+    (g_last, _), _ = lax.scan(step, init, jnp.arange(steps))
+    return g_last[-1]
+
+
+def _bucket_sizes(length: int) -> tuple[int, ...]:
+    """Static padded lengths ``8, 16, ..., length`` (each plus one padding cell)."""
+    return tuple(min(s, length) + 1 for s in range(_BUCKET, length + _BUCKET, _BUCKET))
+
+
 def _wavefront(distances, prediction, prediction_length, reference, reference_length, weight):
-    """Batched DTW by anti-diagonal wavefront; every argument has a leading batch axis.
+    """Batched DTW; every argument has a leading batch axis.
 
-    Cell ``(i, j)`` of the ``[L_q + 1, L_r + 1]`` cost matrix (0-based; one extra padded row
-    and column) lies on anti-diagonal ``t = i + j``, which needs only anti-diagonals ``t - 1``
-    (up, left) and ``t - 2`` (diagonal): one scan step updates a whole anti-diagonal for the
-    whole batch, laid out ``[L_q + 1, B]`` (batch last, so the row shift is contiguous). The
-    cell costs of a step are gathered inside the step from an augmented distance table
-    (:func:`_augmented_table`), so no ``[B, L_q, L_r]`` tensor is ever materialised.
+    The cost matrix of an episode gets one padded row and column: cells of a padded row *and*
+    a padded column cost ``0``, cells of exactly one cost ``inf``. The zero block can only be
+    entered diagonally from cell ``(n, m)``, so the last cell equals ``D[n, m]`` whatever the
+    padded positions hold, and whatever the padded shape. Every valid cell sees the same
+    operands in every shape, so results are bit-identical across bucket shapes and batches.
 
-    Padded cells strictly below and right of ``(n, m)`` cost ``0`` and all other padded
-    cells ``inf``: the zero block can only be entered diagonally from cell ``(n, m)``, so the
-    last cell equals ``D[n, m]`` whatever the padded positions hold.
+    A batch of at most ``_CHUNK`` episodes runs as one :func:`_scan_kernel` call at the full
+    padded shape. Larger batches are sorted by (prediction, reference) length bucket
+    (:data:`_BUCKET`), cut into chunks of ``_CHUNK`` episodes, and each chunk runs the kernel
+    of the smallest static bucket shape that holds all its episodes (a ``lax.switch`` over
+    the bucket shapes, so this works unchanged under ``jit``); results are scattered back.
 
     Args:
         distances: ``[N, N]`` (shared) or ``[B, N, N]``.
@@ -157,44 +296,52 @@ def _wavefront(distances, prediction, prediction_length, reference, reference_le
     lr = reference.shape[1]
     n = distances.shape[-1]
     dtype = distances.dtype
-    rows, cols = lq + 1, lr + 1
-    steps = rows + cols - 1
-    pad_node, outside = n, n + 1
     table = _augmented_table(distances).reshape(-1)
+    pad_node = n
 
-    row_valid = jnp.arange(rows)[:, None] < prediction_length[None, :]  # [P, B]
+    row_valid = jnp.arange(lq + 1)[:, None] < prediction_length[None, :]  # [L_q + 1, B]
     row_node = jnp.where(row_valid, jnp.pad(prediction.T, ((0, 1), (0, 0))), pad_node)
     row_offset = row_node * (n + 2)
     if distances.ndim == 3:
         row_offset = row_offset + jnp.arange(batch)[None, :] * ((n + 1) * (n + 2))
-
-    col_valid = jnp.arange(cols)[:, None] < reference_length[None, :]  # [R, B]
+    col_valid = jnp.arange(lr + 1)[:, None] < reference_length[None, :]  # [L_r + 1, B]
     col_node = jnp.where(col_valid, jnp.pad(reference.T, ((0, 1), (0, 0))), pad_node)
     col_weight = jnp.where(col_valid, jnp.pad(weight.T, ((0, 1), (0, 0))), 1).astype(dtype)
-    # Column of cell (t, i) is j = t - i; index a reversed, outside-padded copy so that the
-    # columns of one anti-diagonal are one contiguous slice: flipped[steps - 1 - t + i].
-    margin = ((rows - 1, rows - 1), (0, 0))
-    col_node = jnp.pad(col_node, margin, constant_values=outside)[::-1]
-    col_weight = jnp.pad(col_weight, margin, constant_values=1)[::-1]
 
-    inf = jnp.asarray(jnp.inf, dtype)
-    edge = jnp.full((1, batch), inf, dtype)
+    if batch <= _CHUNK:
+        return _scan_kernel(table, row_offset, col_node, col_weight, n + 1)
 
-    def step(carry, t):
-        g_tm1, g_tm2 = carry  # [P, B] anti-diagonals t - 1 and t - 2
-        start = steps - 1 - t
-        node_t = lax.dynamic_slice_in_dim(col_node, start, rows)
-        weight_t = lax.dynamic_slice_in_dim(col_weight, start, rows)
-        cost_t = table[row_offset + node_t] * weight_t
-        origin = jnp.where(t == 0, jnp.zeros((), dtype), inf)  # D[0, 0] = 0
-        up = jnp.concatenate([edge, g_tm1[:-1]])
-        diagonal = jnp.concatenate([jnp.full((1, batch), origin), g_tm2[:-1]])
-        g_t = cost_t + jnp.minimum(jnp.minimum(up, g_tm1), diagonal)
-        return (g_t, g_tm1), None
+    row_sizes, col_sizes = _bucket_sizes(lq), _bucket_sizes(lr)
+    row_bucket = jnp.searchsorted(jnp.asarray(row_sizes), prediction_length + 1)
+    col_bucket = jnp.searchsorted(jnp.asarray(col_sizes), reference_length + 1)
+    order = jnp.argsort(row_bucket * len(col_sizes) + col_bucket, stable=True)
+    chunks = -(-batch // _CHUNK)
+    # Sorted episodes, the last one repeated to fill the last chunk: [chunks, ..., C].
+    order_padded = jnp.concatenate([order, jnp.full(chunks * _CHUNK - batch, order[-1])])
 
-    init = (jnp.full((rows, batch), inf, dtype), jnp.full((rows, batch), inf, dtype))
-    (g_last, _), _ = lax.scan(step, init, jnp.arange(steps))
-    return g_last[-1]
+    def split(a):  # [X, B] -> [chunks, X, C] in sorted order
+        a = a[:, order_padded].reshape(a.shape[0], chunks, _CHUNK)
+        return jnp.moveaxis(a, 1, 0)
+
+    def branch(rows, cols):
+        def run(row_offset, col_node, col_weight):
+            return _dtw_kernel(table, row_offset[:rows], col_node[:cols], col_weight[:cols])
+
+        return run
+
+    branches = [branch(rows, cols) for rows in row_sizes for cols in col_sizes]
+    chunk_rows = row_bucket[order_padded].reshape(chunks, _CHUNK).max(axis=1)
+    chunk_cols = col_bucket[order_padded].reshape(chunks, _CHUNK).max(axis=1)
+    chunk_branch = chunk_rows * len(col_sizes) + chunk_cols
+
+    def one(xs):
+        index, *episode = xs
+        return lax.switch(index, branches, *episode)
+
+    sorted_out = lax.map(
+        one, (chunk_branch, split(row_offset), split(col_node), split(col_weight))
+    ).reshape(-1)[:batch]
+    return jnp.zeros((batch,), dtype).at[order].set(sorted_out, unique_indices=True)
 
 
 @custom_vmap
@@ -224,36 +371,13 @@ def weighted_dtw_single(
     return _wavefront(distances, *(jnp.asarray(a)[None] for a in args))[0]
 
 
-_CHUNK = 1024
-"""Episodes per wavefront scan: larger batches run as a ``lax.map`` over chunks, which keeps
-the per-step anti-diagonals (``[L_q + 1, chunk]``) cache-resident on CPU."""
-
-
-def _chunked_wavefront(distances, *episode):
-    """:func:`_wavefront` over chunks of ``_CHUNK`` episodes (rows repeated to fill the last)."""
-    batch = episode[0].shape[0]
-    if batch <= 2 * _CHUNK:
-        return _wavefront(distances, *episode)
-    chunks = -(-batch // _CHUNK)
-
-    def split(a):
-        a = jnp.pad(a, ((0, chunks * _CHUNK - batch),) + ((0, 0),) * (a.ndim - 1), mode="edge")
-        return a.reshape(chunks, _CHUNK, *a.shape[1:])
-
-    if distances.ndim == 3:
-        out = lax.map(lambda xs: _wavefront(*xs), (split(distances), *map(split, episode)))
-    else:
-        out = lax.map(lambda xs: _wavefront(distances, *xs), tuple(map(split, episode)))
-    return out.reshape(-1)[:batch]
-
-
 @weighted_dtw_single.def_vmap
 def _weighted_dtw_vmap(axis_size, in_batched, distances, *episode):
     episode = tuple(
         a if batched else jnp.broadcast_to(a, (axis_size, *jnp.shape(a)))
         for a, batched in zip(episode, in_batched[1:], strict=True)
     )
-    return _chunked_wavefront(distances, *episode), True
+    return _wavefront(distances, *episode), True
 
 
 def dtw_single(

@@ -358,7 +358,7 @@ def test_bad_input_raises_clear_errors():
 
 
 def test_large_batches_run_in_chunks(monkeypatch):
-    """Batches above 2 * _CHUNK are split into chunks; results do not depend on it."""
+    """Batches above _CHUNK are split into chunks; results do not depend on it."""
     rng = np.random.default_rng(11)
     d = rng.random((7, 7)).astype(np.float32) * 5
     d = d + d.T
@@ -372,3 +372,37 @@ def test_large_batches_run_in_chunks(monkeypatch):
     np.testing.assert_allclose(chunked, whole, rtol=1e-6)
     per_episode = jax.vmap(metrics.dtw_single)(np.stack([d] * 11), q, n, r, m)
     np.testing.assert_allclose(per_episode, whole, rtol=1e-6)
+
+
+def test_length_buckets_are_exact_and_bit_identical(monkeypatch):
+    """Large batches are sorted into static length buckets (several ``lax.switch`` branches
+    here, and chunks that mix buckets); every episode's DTW is the same, bit for bit, as
+    with the single full-shape kernel, with shared and per-episode distances, weights,
+    unreachable pairs, under jit and with concrete inputs."""
+    rng = np.random.default_rng(12)
+    size, batch, length = 9, 23, 20  # buckets 8/16/20 on both axes
+    d = rng.random((size, size)).astype(np.float32) * 5
+    d = d + d.T
+    d[:, 8] = d[8, :] = np.inf  # node 8 is unreachable from the others
+    d[8, 8] = 0.0
+    q = rng.integers(0, size, (batch, length)).astype(np.int32)
+    r = rng.integers(0, size, (batch, length)).astype(np.int32)
+    n = rng.integers(1, length + 1, batch).astype(np.int32)
+    m = rng.integers(1, length + 1, batch).astype(np.int32)
+    n[:3], m[:3] = length, 1  # extreme shapes
+    n[3:6], m[3:6] = 1, length
+    w = np.where(rng.random((batch, length)) < 0.3, 10.0, 1.0).astype(np.float32)
+    want = [ref_dtw(d, q[b, : n[b]], r[b, : m[b]], list(w[b, : m[b]])) for b in range(batch)]
+    assert np.isinf(want).any() and np.isfinite(want).any()
+
+    def batched(distances, in_axes):
+        return jax.vmap(metrics.weighted_dtw_single, in_axes=in_axes)(distances, q, n, r, m, w)
+
+    full = batched(d, (None, 0, 0, 0, 0, 0))  # B <= _CHUNK: one kernel
+    monkeypatch.setattr(metrics, "_CHUNK", 4)
+    shared = batched(d, (None, 0, 0, 0, 0, 0))
+    per_episode = batched(np.stack([d] * batch), 0)
+    traced = jax.jit(lambda dd: batched(dd, (None, 0, 0, 0, 0, 0)))(d)
+    np.testing.assert_allclose(full, want, rtol=1e-5)
+    for got in (shared, per_episode, traced):
+        np.testing.assert_array_equal(got, full)
