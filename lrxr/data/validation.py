@@ -33,6 +33,7 @@ import warnings
 import zlib
 from collections import Counter
 from collections.abc import Iterable, Iterator, Mapping, Sequence
+from contextlib import contextmanager
 from pathlib import Path
 from typing import Any
 
@@ -75,8 +76,22 @@ class ErrorPolicy:
             raise error
         self.skipped.append(error)
 
-    def finish(self) -> None:
-        """Warns with the skip counts by reason and fills the report (skip mode only)."""
+    @contextmanager
+    def guard(self) -> Iterator[None]:
+        """Runs a `with` block whose `DataError` goes to `fail`: raised, or recorded and the
+        rest of the block skipped (so `with policy.guard(): out.append(build())` keeps the good)."""
+        try:
+            yield
+        except DataError as e:
+            self.fail(e)
+
+    def finish(self, *, stacklevel: int = 3) -> None:
+        """Warns with the skip counts by reason and fills the report (skip mode only).
+
+        Args:
+          stacklevel: as for `warnings.warn`; the default names the caller of the function
+            that calls `finish`, i.e. the user of a loader.
+        """
         if not self.skipped:
             return
         if self.report is not None:
@@ -84,7 +99,7 @@ class ErrorPolicy:
         counts = Counter(e.code for e in self.skipped)
         by_reason = ", ".join(f"{n} {code}" for code, n in sorted(counts.items()))
         warnings.warn(f"{self.file or '<episodes>'}: skipped {len(self.skipped)} bad "
-                      f"record(s): {by_reason}", DataWarning, stacklevel=3)
+                      f"record(s): {by_reason}", DataWarning, stacklevel=stacklevel)
 
 
 # ----------------------------------------------------------------------------- reading files
@@ -127,6 +142,12 @@ def read_json_list(path: str | os.PathLike) -> list[Any]:
         raise DataError(f"expected a JSON list of records, got {type(records).__name__}",
                         file=str(path), code="wrong_type")
     return records
+
+
+def iter_json_list(path: str | os.PathLike) -> Iterator[tuple[int, Any]]:
+    """`(index, record)` for each record of `read_json_list(path)`, reading the file lazily
+    (on the first `next`), as `iter_jsonl` does."""
+    yield from enumerate(read_json_list(path))
 
 
 def iter_jsonl(path: str | os.PathLike) -> Iterator[tuple[int, Any]]:
@@ -232,6 +253,18 @@ def record_label(raw: Any, id_field: str, fallback: str) -> str:
         if _is_int(value) or (isinstance(value, str) and value):
             return str(value)
     return fallback
+
+
+def read_path_fields(reader: FieldReader) -> tuple[int, str, tuple[str, ...], float]:
+    """The `path_id`, `scan` (non-empty), `path` and `heading` that R2R and RxR records share,
+    read in that order (raises `DataError`)."""
+    path_id = reader.integer("path_id")
+    scan = reader.text("scan")
+    if not scan:
+        raise reader.error("scan", "empty scan id", "bad_value")
+    path = reader.viewpoints("path")
+    heading = float(reader.number("heading"))
+    return path_id, scan, path, heading
 
 
 # ----------------------------------------------------------------------------- structure
@@ -376,14 +409,11 @@ def validate_episodes(episodes: Iterable[Episode], graphs=None, *, errors: str =
     checker = PathChecker(graphs) if graphs is not None else None
     good = []
     for episode in episodes:
-        try:
+        with policy.guard():
             check_structure(episode, file=file)
             if checker is not None:
                 checker.check(episode.scan, episode.path, file=file,
                               record=episode.instruction_id)
-        except DataError as e:
-            policy.fail(e)
-            continue
-        good.append(episode)
+            good.append(episode)
     policy.finish()
     return good
