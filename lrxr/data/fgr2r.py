@@ -26,13 +26,7 @@ import ast
 import os
 
 from lrxr.data.episode import DataError, Episode
-from lrxr.data.r2r import R2RRecord, instruction_text, parse_r2r_record, split_from_filename
-from lrxr.data.validation import (
-    ErrorPolicy,
-    PathChecker,
-    check_structure,
-    read_json_list,
-)
+from lrxr.data.r2r import R2RRecord, SubAnnotations, load_r2r_style
 
 _FIELDS = {"instruction": "instructions", "sub_instructions": "new_instructions",
            "sub_paths": "chunk_view"}
@@ -96,6 +90,20 @@ def _sub_annotations(record: R2RRecord, k: int, tokens, chunks, *, file: str):
     return texts, tuple(sub_paths)
 
 
+def _annotations(record: R2RRecord) -> SubAnnotations:
+    """The record's annotations (raises `DataError`), per instruction; trailing instructions
+    without annotations have none (see the module docstring)."""
+    new_instructions, chunk_view = _parse_annotations(record)
+
+    def sub_annotations(k: int):
+        if k >= len(new_instructions):
+            return None, None
+        return _sub_annotations(record, k, new_instructions[k], chunk_view[k],
+                                file=record.reader.file)
+
+    return sub_annotations
+
+
 def load_fgr2r(path: str | os.PathLike, graphs=None, errors: str = "raise",
                report: list | None = None, *, split: str | None = None) -> list[Episode]:
     """Loads `FGR2R_<split>.json` into one `Episode` per instruction, with sub-annotations.
@@ -111,34 +119,5 @@ def load_fgr2r(path: str | os.PathLike, graphs=None, errors: str = "raise",
       Episodes in file order (`source="fgr2r"`, `kind="complete"`); see the module docstring
       for instructions without fine-grained annotations.
     """
-    file = str(path)
-    split = split if split is not None else split_from_filename(path)
-    policy = ErrorPolicy(errors, report, file)
-    checker = PathChecker(graphs) if graphs is not None else None
-    seen: set[int] = set()
-    episodes = []
-    for index, raw in enumerate(read_json_list(path)):
-        try:
-            record = parse_r2r_record(raw, index, file=file, seen=seen, checker=checker)
-            new_instructions, chunk_view = _parse_annotations(record)
-        except DataError as e:
-            policy.fail(e)
-            continue
-        for k in range(len(record.instructions)):
-            try:
-                subs = sub_paths = None
-                if k < len(new_instructions):
-                    subs, sub_paths = _sub_annotations(record, k, new_instructions[k],
-                                                       chunk_view[k], file=file)
-                episode = Episode(
-                    instruction_id=f"{record.path_id}_{k}", path_id=record.path_id,
-                    scan=record.scan, path=record.path, heading=record.heading,
-                    instruction=instruction_text(record, k), sub_instructions=subs,
-                    sub_paths=sub_paths, split=split, source="fgr2r", kind="complete")
-                check_structure(episode, file=file, fields=_FIELDS)
-            except DataError as e:
-                policy.fail(e)
-                continue
-            episodes.append(episode)
-    policy.finish()
-    return episodes
+    return load_r2r_style(path, graphs, errors, report, split=split, source="fgr2r",
+                          fields=_FIELDS, annotations=_annotations)

@@ -11,6 +11,7 @@ from __future__ import annotations
 
 import os
 import re
+from collections.abc import Callable, Mapping
 from dataclasses import dataclass
 from pathlib import Path
 
@@ -21,6 +22,7 @@ from lrxr.data.validation import (
     PathChecker,
     check_structure,
     read_json_list,
+    read_path_fields,
     record_label,
 )
 
@@ -61,12 +63,7 @@ def parse_r2r_record(raw: object, index: int, *, file: str, seen: set[int],
       checker: checks the path on the graphs when given.
     """
     reader = FieldReader(raw, file=file, record=record_label(raw, "path_id", f"at index {index}"))
-    path_id = reader.integer("path_id")
-    scan = reader.text("scan")
-    if not scan:
-        raise reader.error("scan", "empty scan id", "bad_value")
-    path = reader.viewpoints("path")
-    heading = float(reader.number("heading"))
+    path_id, scan, path, heading = read_path_fields(reader)
     reader.number("distance", required=False)
     instructions = reader.items("instructions")
     if not instructions:
@@ -90,6 +87,57 @@ def instruction_text(record: R2RRecord, k: int) -> str:
     return text
 
 
+SubAnnotations = Callable[[int], tuple[tuple[str, ...] | None,
+                                       tuple[tuple[str, ...], ...] | None]]
+"""Instruction index k -> its `(sub_instructions, sub_paths)`, `(None, None)` for none."""
+
+
+def _no_sub_annotations(k: int) -> tuple[None, None]:
+    return None, None
+
+
+def load_r2r_style(path: str | os.PathLike, graphs, errors: str, report: list | None, *,
+                   split: str | None, source: str, fields: Mapping[str, str],
+                   annotations: Callable[[R2RRecord], SubAnnotations] | None = None
+                   ) -> list[Episode]:
+    """The loading loop of `load_r2r`, shared with `lrxr.data.fgr2r.load_fgr2r`.
+
+    Args:
+      path, graphs, errors, report, split: as for `load_r2r`.
+      source: `Episode.source`.
+      fields: `Episode` attribute -> file field names for messages (see `check_structure`).
+      annotations: reads a checked record's sub-annotations (a `DataError` skips the whole
+        record) and returns their `SubAnnotations` (a `DataError` there skips one
+        instruction). None: no sub-annotations.
+
+    Returns:
+      One episode per instruction, in file order, `kind="complete"`.
+    """
+    file = str(path)
+    split = split if split is not None else split_from_filename(path)
+    policy = ErrorPolicy(errors, report, file)
+    checker = PathChecker(graphs) if graphs is not None else None
+    seen: set[int] = set()
+    episodes = []
+    for index, raw in enumerate(read_json_list(path)):
+        with policy.guard():
+            record = parse_r2r_record(raw, index, file=file, seen=seen, checker=checker)
+            sub_annotations = (annotations(record) if annotations is not None
+                               else _no_sub_annotations)
+            for k in range(len(record.instructions)):
+                with policy.guard():
+                    subs, sub_paths = sub_annotations(k)
+                    episode = Episode(
+                        instruction_id=f"{record.path_id}_{k}", path_id=record.path_id,
+                        scan=record.scan, path=record.path, heading=record.heading,
+                        instruction=instruction_text(record, k), sub_instructions=subs,
+                        sub_paths=sub_paths, split=split, source=source, kind="complete")
+                    check_structure(episode, file=file, fields=fields)
+                    episodes.append(episode)
+    policy.finish(stacklevel=4)
+    return episodes
+
+
 def load_r2r(path: str | os.PathLike, graphs=None, errors: str = "raise",
              report: list | None = None, *, split: str | None = None) -> list[Episode]:
     """Loads `R2R_<split>.json` into one `Episode` per instruction.
@@ -106,29 +154,5 @@ def load_r2r(path: str | os.PathLike, graphs=None, errors: str = "raise",
     Returns:
       Episodes in file order, `source="r2r"`, `kind="complete"`, no sub-annotations.
     """
-    file = str(path)
-    split = split if split is not None else split_from_filename(path)
-    policy = ErrorPolicy(errors, report, file)
-    checker = PathChecker(graphs) if graphs is not None else None
-    seen: set[int] = set()
-    episodes = []
-    for index, raw in enumerate(read_json_list(path)):
-        try:
-            record = parse_r2r_record(raw, index, file=file, seen=seen, checker=checker)
-        except DataError as e:
-            policy.fail(e)
-            continue
-        for k in range(len(record.instructions)):
-            try:
-                episode = Episode(
-                    instruction_id=f"{record.path_id}_{k}", path_id=record.path_id,
-                    scan=record.scan, path=record.path, heading=record.heading,
-                    instruction=instruction_text(record, k), sub_instructions=None,
-                    sub_paths=None, split=split, source="r2r", kind="complete")
-                check_structure(episode, file=file, fields={"instruction": "instructions"})
-            except DataError as e:
-                policy.fail(e)
-                continue
-            episodes.append(episode)
-    policy.finish()
-    return episodes
+    return load_r2r_style(path, graphs, errors, report, split=split, source="r2r",
+                          fields={"instruction": "instructions"})
