@@ -13,9 +13,9 @@ from __future__ import annotations
 import os
 from collections.abc import Iterable
 
-from lrxr.data.episode import DataError, Episode
-from lrxr.data.rxr import language_filter, parse_guide_record, skipped_by_language
-from lrxr.data.validation import ErrorPolicy, PathChecker, read_json_list
+from lrxr.data.episode import Episode
+from lrxr.data.rxr import load_guide_records
+from lrxr.data.validation import iter_json_list
 
 
 def load_landmark_rxr(path: str | os.PathLike, graphs=None, errors: str = "raise",
@@ -34,22 +34,6 @@ def load_landmark_rxr(path: str | os.PathLike, graphs=None, errors: str = "raise
     Returns:
       Episodes in file order (`source="landmark_rxr"`, `kind="complete"`).
     """
-    file = str(path)
-    chosen = language_filter(languages)
-    policy = ErrorPolicy(errors, report, file)
-    checker = PathChecker(graphs) if graphs is not None else None
-    seen: set[str] = set()
-    episodes = []
-    for index, raw in enumerate(read_json_list(path)):
-        if skipped_by_language(raw, chosen):
-            continue
-        try:
-            episode = parse_guide_record(raw, f"at index {index}", file=file, seen=seen,
-                                         checker=checker, source="landmark_rxr",
-                                         sub_fields=True)
-        except DataError as e:
-            policy.fail(e)
-            continue
-        episodes.append(episode)
-    policy.finish()
-    return episodes
+    return load_guide_records(iter_json_list(path), position="index", file=str(path),
+                              graphs=graphs, errors=errors, report=report, languages=languages,
+                              source="landmark_rxr", sub_fields=True)

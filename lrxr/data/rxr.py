@@ -16,6 +16,7 @@ from __future__ import annotations
 
 import os
 from collections.abc import Iterable
+from typing import Any
 
 from lrxr.data.episode import DataError, Episode
 from lrxr.data.validation import (
@@ -24,6 +25,7 @@ from lrxr.data.validation import (
     PathChecker,
     check_structure,
     iter_jsonl,
+    read_path_fields,
     record_label,
 )
 
@@ -73,12 +75,7 @@ def parse_guide_record(raw: object, fallback: str, *, file: str, seen: set[str],
     instruction_id = reader.id("instruction_id")
     split = reader.text("split")
     language = reader.text("language")
-    path_id = reader.integer("path_id")
-    scan = reader.text("scan")
-    if not scan:
-        raise reader.error("scan", "empty scan id", "bad_value")
-    path = reader.viewpoints("path")
-    heading = float(reader.number("heading"))
+    path_id, scan, path, heading = read_path_fields(reader)
     instruction = reader.text("instruction")
     reader.integer("annotator_id", required=False)
     reader.items("timed_instruction", required=False)
@@ -111,6 +108,43 @@ def parse_guide_record(raw: object, fallback: str, *, file: str, seen: set[str],
     return episode
 
 
+def load_guide_records(records: Iterable[tuple[int, Any]], *, position: str, file: str,
+                       graphs, errors: str, report: list | None,
+                       languages: str | Iterable[str] | None, source: str = "rxr",
+                       sub_fields: bool = False) -> list[Episode]:
+    """The loading loop of `load_rxr`, shared with `lrxr.data.landmark_rxr.load_landmark_rxr`.
+
+    Args:
+      records: `(number, parsed record or DataError)` pairs, e.g. `iter_jsonl(path)`; read
+        after the arguments are checked.
+      position: what the number counts (`"line"`, `"index"`): a record whose id is unreadable
+        is named `f"at {position} {number}"`.
+      file: the file name for messages.
+      graphs, errors, report, languages: as for `load_rxr`.
+      source, sub_fields: as for `parse_guide_record`.
+
+    Returns:
+      The episodes of the kept languages, in file order.
+    """
+    chosen = language_filter(languages)
+    policy = ErrorPolicy(errors, report, file)
+    checker = PathChecker(graphs) if graphs is not None else None
+    seen: set[str] = set()
+    episodes = []
+    for number, raw in records:
+        if isinstance(raw, DataError):
+            policy.fail(raw)
+            continue
+        if skipped_by_language(raw, chosen):
+            continue
+        with policy.guard():
+            episodes.append(parse_guide_record(raw, f"at {position} {number}", file=file,
+                                               seen=seen, checker=checker, source=source,
+                                               sub_fields=sub_fields))
+    policy.finish(stacklevel=4)
+    return episodes
+
+
 def load_rxr(path: str | os.PathLike, graphs=None, errors: str = "raise",
              report: list | None = None, *,
              languages: str | Iterable[str] | None = None) -> list[Episode]:
@@ -128,24 +162,5 @@ def load_rxr(path: str | os.PathLike, graphs=None, errors: str = "raise",
     Returns:
       Episodes in file order (`source="rxr"`, `kind="complete"`, split from each record).
     """
-    file = str(path)
-    chosen = language_filter(languages)
-    policy = ErrorPolicy(errors, report, file)
-    checker = PathChecker(graphs) if graphs is not None else None
-    seen: set[str] = set()
-    episodes = []
-    for line, raw in iter_jsonl(path):
-        if isinstance(raw, DataError):
-            policy.fail(raw)
-            continue
-        if skipped_by_language(raw, chosen):
-            continue
-        try:
-            episode = parse_guide_record(raw, f"at line {line}", file=file, seen=seen,
-                                         checker=checker)
-        except DataError as e:
-            policy.fail(e)
-            continue
-        episodes.append(episode)
-    policy.finish()
-    return episodes
+    return load_guide_records(iter_jsonl(path), position="line", file=str(path), graphs=graphs,
+                              errors=errors, report=report, languages=languages)
