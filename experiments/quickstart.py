@@ -29,7 +29,7 @@ from pathlib import Path
 import jax
 import numpy as np
 
-from lrxr import baselines, evaluation, plots
+from lrxr import baselines, plots
 from lrxr import config as config_lib
 from lrxr.data import (
     PaddingBudget,
@@ -45,7 +45,7 @@ from lrxr.metrics_log import format_table, read_jsonl
 from lrxr.policy import PolicyConfig, count_parameters
 from lrxr.synthetic import WorldConfig, WorldFiles, default_world_dir, generate_world
 from lrxr.train import ILConfig, RLConfig, TrainConfig
-from lrxr.trainer import LoopConfig, TrainSetup, make_train
+from lrxr.trainer import LoopConfig, TrainSetup, evaluate_split, make_train
 
 TABLE_METRICS = ("sr", "ndtw", "sdtw", "spl", "sa", "ssa", "ln")
 
@@ -132,18 +132,6 @@ def results_table(results: dict) -> str:
     return format_table(rows, ["split", "agent", *[m.upper() for m in TABLE_METRICS]])
 
 
-def evaluate_agent(key, policy, params, setup: TrainSetup, config: QuickstartConfig, episodes):
-    common = dict(batch_size=config.loop.eval_batch_size, threshold=config.train.threshold,
-                  teacher=config.train.teacher, angle_repeat=config.train.angle_repeat)
-    standard = evaluation.evaluate(key, policy, params, setup.graphs, setup.features, episodes,
-                                   setup.vocab, setup.budget, max_steps=config.train.max_steps,
-                                   **common)
-    reinit = evaluation.evaluate_reinit(key, policy, params, setup.graphs, setup.features,
-                                        episodes, setup.vocab, setup.budget,
-                                        patience=config.loop.reinit_patience, **common)
-    return {**standard.metrics, **reinit.metrics}, standard, reinit
-
-
 def draw(out: Path, setup: TrainSetup, root: Path, episodes, reinit_result) -> Path:
     manifest = json.loads((root / "world.json").read_text())
     fig = plots._pyplot().figure(figsize=(16, 5.2))
@@ -212,8 +200,8 @@ def run(config: QuickstartConfig, out: Path, *, resume: bool = False, log=print)
     for split in ("val_seen", "val_unseen"):
         results[split] = {}
         for name, (policy, params) in agents.items():
-            values, _, reinit = evaluate_agent(key, policy, params, setup, config,
-                                               splits[split])
+            values, _, reinit = evaluate_split(key, policy, params, setup, config.loop,
+                                               config.train, splits[split])
             results[split][name] = values
             if split == "val_unseen" and name.startswith("lrxr"):
                 reinit_unseen = reinit

@@ -100,28 +100,38 @@ def _episode_weights(sources: Mapping[str, Sequence], weights: Mapping[str, floa
     return episodes, np.asarray(per_episode)
 
 
+def evaluate_split(key, policy, params, setup: TrainSetup, loop: LoopConfig,
+                   config: TrainConfig, episodes, device_graphs=None):
+    """Standard metrics of `episodes` and, when every one has sub-paths, the
+    re-initialization metrics too, evaluated as in training.
+
+    Returns:
+      `(metrics by name, standard EvalResult, re-initialization EvalResult or None)`.
+    """
+    common = dict(batch_size=loop.eval_batch_size, threshold=config.threshold,
+                  teacher=config.teacher, angle_repeat=config.angle_repeat,
+                  device_graphs=device_graphs)
+    args = (key, policy, params, setup.graphs, setup.features, episodes, setup.vocab,
+            setup.budget)
+    standard = evaluation.evaluate(*args, max_steps=config.max_steps, **common)
+    values = dict(standard.metrics)
+    reinit = None
+    if all(e.sub_paths is not None for e in episodes):
+        reinit = evaluation.evaluate_reinit(*args, patience=loop.reinit_patience, **common)
+        values.update(reinit.metrics)
+    return values, standard, reinit
+
+
 def validate(key, policy, params, setup: TrainSetup, loop: LoopConfig, config: TrainConfig,
              device_graphs=None) -> dict[str, float]:
-    """Standard (and, where sub-paths exist, re-initialization) metrics of every split."""
+    """`evaluate_split` of every validation split, as `"split/metric"` values."""
     results: dict[str, float] = {}
     for i, (split, episodes) in enumerate(setup.validation.items()):
         episodes = list(episodes)[: loop.eval_max_episodes]
-        if not episodes:
-            continue
-        key_split = jax.random.fold_in(key, i)
-        standard = evaluation.evaluate(
-            key_split, policy, params, setup.graphs, setup.features, episodes, setup.vocab,
-            setup.budget, batch_size=loop.eval_batch_size, max_steps=config.max_steps,
-            teacher=config.teacher, threshold=config.threshold,
-            angle_repeat=config.angle_repeat, device_graphs=device_graphs)
-        results.update({f"{split}/{k}": v for k, v in standard.metrics.items()})
-        if all(e.sub_paths is not None for e in episodes):
-            reinit = evaluation.evaluate_reinit(
-                key_split, policy, params, setup.graphs, setup.features, episodes, setup.vocab,
-                setup.budget, batch_size=loop.eval_batch_size, patience=loop.reinit_patience,
-                threshold=config.threshold, teacher=config.teacher,
-                angle_repeat=config.angle_repeat, device_graphs=device_graphs)
-            results.update({f"{split}/{k}": v for k, v in reinit.metrics.items()})
+        if episodes:
+            values, _, _ = evaluate_split(jax.random.fold_in(key, i), policy, params, setup,
+                                          loop, config, episodes, device_graphs)
+            results.update({f"{split}/{k}": v for k, v in values.items()})
     return results
 
 
