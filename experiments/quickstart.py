@@ -56,19 +56,22 @@ class ModelConfig:
 
     word_dim: int = 64
     hidden: int = 128
-    visual_hidden: int = 128
+    visual_hidden: int = 64
     dropout: float = 0.2
 
 
 @dataclasses.dataclass(frozen=True)
 class QuickstartConfig:
-    world: WorldConfig = WorldConfig()
+    # More training houses than the world's default, so the agent generalises to new houses.
+    world: WorldConfig = WorldConfig(train_houses=40, train_instructions=5000)
     policy: ModelConfig = ModelConfig()
+    # RL keeps half the IL loss and a lower learning rate: with a few hundred updates of pure
+    # REINFORCE (the paper's il_weight 0) the SR of this small model drops instead of rising.
     train: TrainConfig = TrainConfig(
-        batch_size=64, learning_rate=1e-3, max_steps=14, chunk=25, angle_repeat=8,
-        il=ILConfig(iterations=500, forcing="student"),
-        rl=RLConfig(iterations=150, reward="focal_soft"))
-    loop: LoopConfig = LoopConfig(eval_every=250, best_metric="val_unseen/sr",
+        batch_size=64, learning_rate=1.5e-3, max_steps=14, chunk=25, angle_repeat=8,
+        il=ILConfig(iterations=1000, forcing="student"),
+        rl=RLConfig(iterations=400, reward="focal_soft", learning_rate=2e-4, il_weight=0.5))
+    loop: LoopConfig = LoopConfig(eval_every=500, best_metric="val_unseen/sr",
                                   eval_batch_size=100)
     weights: tuple[float, float, float] = (1.0, 1.0, 1.0)  # sub, synthesized, complete
     min_word_count: int = 2
@@ -84,7 +87,7 @@ def fast_config() -> QuickstartConfig:
                                   train_instructions=600, val_seen_instructions=60,
                                   val_unseen_instructions=60),
         train=dataclasses.replace(base.train, il=ILConfig(iterations=100),
-                                  rl=RLConfig(iterations=25, reward="focal_soft")),
+                                  rl=dataclasses.replace(base.train.rl, iterations=25)),
         loop=dataclasses.replace(base.loop, eval_every=100))
 
 

@@ -1,0 +1,68 @@
+"""Reference agents on real FG-R2R under the standard and the re-initialization evaluation.
+
+    python -m experiments.fgr2r_reinit [--splits val_seen,val_unseen] [--data DIR] [--json PATH]
+
+The teacher, Anderson et al.'s random agent (a random direction, then as straight as possible
+for 5 steps) and an always-STOP agent, on the human-annotated sub-instructions of Fine-Grained
+R2R (Hong et al. 2020). Needs no features or training: it checks the evaluation itself on real
+data (the teacher loses no landmark; the random agent's SR is near the published 16%).
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import os
+import sys
+from pathlib import Path
+
+import jax
+
+from lrxr import baselines, evaluation
+from lrxr.data import PaddingBudget, build_vocab, load_fgr2r
+from lrxr.graphs import load_graphs
+from lrxr.metrics_log import format_table
+
+AGENTS = {"teacher": baselines.teacher_policy,
+          "random (straight walker)": baselines.straight_walker_policy(5),
+          "always stop": baselines.stop_policy}
+COLUMNS = ("sr", "spl", "ndtw", "sdtw", "sa", "ssa", "ln", "ln_rate")
+
+
+def default_data_dir() -> Path:
+    here = Path(__file__).resolve().parents[1]
+    return Path(os.environ.get("LRXR_DATA_DIR", here.parent / "shared" / "data"))
+
+
+def main(argv=None) -> int:
+    parser = argparse.ArgumentParser(description=__doc__,
+                                     formatter_class=argparse.RawDescriptionHelpFormatter)
+    parser.add_argument("--splits", default="val_seen,val_unseen")
+    parser.add_argument("--data", type=Path, default=default_data_dir())
+    parser.add_argument("--json", type=Path, help="write the rows here")
+    args = parser.parse_args(argv)
+    if not (args.data / "FGR2R").is_dir():
+        sys.exit(f"FG-R2R not found under {args.data}: pass --data or set LRXR_DATA_DIR")
+    graphs = load_graphs(args.data / "connectivity")
+    rows = []
+    for split in args.splits.split(","):
+        episodes = load_fgr2r(args.data / "FGR2R" / f"FGR2R_{split}.json", graphs)
+        annotated = [e for e in episodes if e.sub_paths is not None]
+        vocab = build_vocab([e.instruction for e in annotated], min_count=1)
+        budget = PaddingBudget.from_episodes(annotated, vocab, token_cap=80)
+        for name, policy in AGENTS.items():
+            key = jax.random.PRNGKey(0)
+            standard = evaluation.evaluate(key, policy, None, graphs, None, annotated, vocab,
+                                           budget, batch_size=256)
+            reinit = evaluation.evaluate_reinit(key, policy, None, graphs, None, annotated,
+                                                vocab, budget, batch_size=256)
+            rows.append({"split": split, "agent": name, "episodes": len(annotated),
+                         **standard.metrics, **reinit.metrics})
+    print(format_table(rows, ["split", "agent", "episodes", *COLUMNS]))
+    if args.json:
+        args.json.write_text(json.dumps(rows, indent=2))
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())
