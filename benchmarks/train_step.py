@@ -1,0 +1,295 @@
+"""Training throughput: IL and RL updates/s and episodes/s of `lrxr.train.run_chunk`.
+
+    python benchmarks/train_step.py [--sizes default,small,envdrop,default_b64]
+        [--phases il,rl] [--iterations 2] [--repeats 1] [--json PATH]
+
+Each row is one model size and phase. An update is what training runs: sample a batch of real
+R2R train episodes on the device, a 20-step rollout (observe -> policy -> action -> env step, the
+teacher alongside) under `lax.scan`, the loss (IL: student-forcing cross-entropy; RL: REINFORCE
+with the `focal_soft` reward and the batch-mean baseline), its gradient and an Adam step. One row
+compiles `run_chunk` ahead of time with `chunk = --iterations` (printed as `compile_s`), then
+times `--repeats` calls of that chunk (the best is kept): `s_per_update = seconds / iterations`,
+`episodes_per_s = batch / s_per_update`.
+
+Data: all 90 Matterport3D graphs stacked, the R2R train episodes (80-token budget, one landmark),
+and a random float16 feature table `[rows + 1, 36, 2048]` (about 1.6 GB; its values do not change
+the cost); observations append the 128 angle features (2048 + 128 = 2176).
+
+Sizes (the policy trains with dropout 0.5):
+
+- `default`: the paper's model (`PolicyConfig` defaults: word 300, hidden 512, visual 1024, the
+  MLP `g` on the 36 views and the candidates), batch 100.
+- `small`: the quickstart's model (word 64, hidden 128, visual 128), batch 100.
+- `envdrop`: the R2R-EnvDrop comparison: batch 64, word 256, hidden 512, EnvDrop-style
+  attention and action scoring (`project_panorama=False, project_candidates=False`: no `g`),
+  feature dropout 0.3 as EnvDrop.
+- `default_b64`: the paper's architecture at the EnvDrop sizes (batch 64), for comparison.
+- `envdrop_fd0` (not run by default): `envdrop` without feature dropout, which shows what
+  drawing the dropout masks (about 6.5 M Bernoulli draws per step at batch 64) costs on a CPU.
+
+References printed with the table: the paper's implied rates (one RTX 3090: IL 100,000 updates
+of 100 episodes in 1,600 min = 104 episodes/s; RL 20,000 x 100 in 3,400 min = 9.8 episodes/s),
+compared in `vs_paper`; and the common PyTorch VLN agent (R2R-EnvDrop's encoder/decoder, feature
+dropout included) at 2.33 s per IL update on this CPU (batch 64, about 27 episodes/s), compared
+in `vs_envdrop` = 2.33 s / `s_per_update` for the IL rows at batch 64.
+
+Memory: `peak_rss_gb` is the process's peak resident memory during the row (Linux `VmHWM`, reset
+before each row through `/proc/self/clear_refs`; else `ru_maxrss`, which never goes down), and
+`row_gb` that peak minus the resident memory before the row (the data and feature table are
+resident throughout, about 2 GB). On a GPU, `device_peak_gb` is jax's `peak_bytes_in_use`.
+
+Shared machines: `cpu_cores_used` is the process's CPU seconds per wall second in the timed
+call (XLA uses every core when it gets them) and `load_1m` the load average at the row's start;
+a core count well under `os.cpu_count()` means other work took the rest and the rates are low.
+"""
+
+from __future__ import annotations
+
+import argparse
+import dataclasses
+import gc
+import os
+import resource
+import sys
+import time
+import warnings
+from pathlib import Path
+
+sys.path.insert(0, str(Path(__file__).resolve().parent))
+
+import jax  # noqa: E402
+import numpy as np  # noqa: E402
+from _common import data_dir, print_table, write_json  # noqa: E402
+from flax import nnx  # noqa: E402
+
+from lrxr import train as train_lib  # noqa: E402
+from lrxr.data import PaddingBudget, build_vocab, load_r2r  # noqa: E402
+from lrxr.data.batching import make_batch  # noqa: E402
+from lrxr.features import FeatureTable  # noqa: E402
+from lrxr.features.table import table_rows  # noqa: E402
+from lrxr.graphs import load_graphs  # noqa: E402
+from lrxr.policy import Follower, PolicyConfig, count_parameters, init_policy, make_policy  # noqa: E402
+
+# The paper's implied rates on one RTX 3090 (episodes per second).
+PAPER_IL_EPISODES_PER_S = 100_000 * 100 / (1_600 * 60)
+PAPER_RL_EPISODES_PER_S = 20_000 * 100 / (3_400 * 60)
+# R2R-EnvDrop's PyTorch agent on this CPU: seconds per IL update at batch 64, 20 steps.
+ENVDROP_S_PER_UPDATE = 2.33
+ENVDROP_BATCH = 64
+
+VISUAL_SIZE, ANGLE_REPEAT, MAX_TOKENS, MAX_STEPS = 2048, 32, 80, 20
+
+
+@dataclasses.dataclass(frozen=True)
+class Size:
+    """One benchmarked model size: policy overrides and the batch."""
+
+    batch: int
+    policy: dict
+    note: str
+
+
+SIZES = {
+    "default": Size(100, {}, "paper model (word 300, hidden 512, visual 1024, g on views+cands)"),
+    "small": Size(100, dict(word_dim=64, hidden=128, visual_hidden=128), "quickstart model"),
+    "envdrop": Size(ENVDROP_BATCH, dict(word_dim=256, project_panorama=False,
+                                        project_candidates=False, feature_dropout=0.3),
+                    "EnvDrop-style: no g, feature dropout 0.3"),
+    "default_b64": Size(ENVDROP_BATCH, {}, "paper model at EnvDrop sizes"),
+    # Diagnostic: what `envdrop` costs without its feature dropout (random bits per channel).
+    "envdrop_fd0": Size(ENVDROP_BATCH, dict(word_dim=256, project_panorama=False,
+                                            project_candidates=False),
+                        "envdrop without feature dropout (diagnostic)"),
+}
+
+
+# ----------------------------------------------------------------------------- memory
+
+
+def _status_kb(field: str) -> int | None:
+    try:
+        with open("/proc/self/status") as status:
+            for line in status:
+                if line.startswith(field + ":"):
+                    return int(line.split()[1])
+    except OSError:
+        pass
+    return None
+
+
+def reset_peak_memory() -> bool:
+    """Resets the kernel's peak-RSS counter (Linux >= 4.0); False where that is not possible."""
+    try:
+        with open("/proc/self/clear_refs", "w") as clear:
+            clear.write("5")
+        return True
+    except OSError:
+        return False
+
+
+def resident_gb() -> float:
+    kb = _status_kb("VmRSS")
+    return (kb if kb is not None else resource.getrusage(resource.RUSAGE_SELF).ru_maxrss) / 2**20
+
+
+def peak_gb() -> float:
+    kb = _status_kb("VmHWM")
+    return (kb if kb is not None else resource.getrusage(resource.RUSAGE_SELF).ru_maxrss) / 2**20
+
+
+def device_peak_gb() -> float | None:
+    stats = jax.devices()[0].memory_stats() or {}
+    peak = stats.get("peak_bytes_in_use")
+    return None if peak is None else peak / 2**30
+
+
+# ----------------------------------------------------------------------------- data
+
+
+def random_features(graphs, *, seed: int = 0) -> FeatureTable:
+    """A float16 `[rows + 1, 36, 2048]` table of uniform [0, 1) values, zero padding row."""
+    row_index, total = table_rows(graphs)
+    rng = np.random.default_rng(seed)
+    table = np.empty((total + 1, 36, VISUAL_SIZE), np.float16)
+    for start in range(0, total, 1024):  # in blocks: no float32 copy of the whole table
+        stop = min(start + 1024, total)
+        table[start:stop] = rng.random((stop - start, 36, VISUAL_SIZE), np.float32)
+    table[-1] = 0
+    return FeatureTable(features=table, row_index=row_index)
+
+
+def load_data(root: Path):
+    graphs = load_graphs(root / "connectivity")
+    episodes = load_r2r(root / "R2R" / "R2R_train.json", graphs)
+    vocab = build_vocab([e.instruction for e in episodes])
+    budget = PaddingBudget(max_tokens=MAX_TOKENS, max_path=max(len(e.path) for e in episodes),
+                           max_landmarks=1)
+    data = train_lib.make_train_data(make_batch(episodes, graphs, vocab, budget))
+    features = random_features(graphs)
+    device_features = jax.device_put(features)
+    del features
+    return jax.device_put(graphs), device_features, data, vocab, budget, len(episodes)
+
+
+# ----------------------------------------------------------------------------- one row
+
+
+def init_params(key, config: PolicyConfig):
+    """`(graphdef, params)` with a compiled initialisation (eager NNX init is slow on CPU)."""
+    graphdef = nnx.split(nnx.eval_shape(lambda: Follower(config, rngs=nnx.Rngs(0))),
+                         nnx.Param)[0]
+    params = jax.jit(lambda k: init_policy(k, config)[1])(key)
+    return graphdef, params
+
+
+def measure(name: str, size: Size, phase: str, *, vocab_size: int, graphs, features, data,
+            iterations: int, repeats: int) -> dict:
+    gc.collect()
+    exact_peak = reset_peak_memory()
+    before = resident_gb()
+    load = os.getloadavg()[0]
+    policy_config = PolicyConfig(vocab_size=vocab_size, **size.policy)
+    config = train_lib.TrainConfig(batch_size=size.batch, max_steps=MAX_STEPS, chunk=iterations,
+                                   angle_repeat=ANGLE_REPEAT)
+    graphdef, params = init_params(jax.random.key(0), policy_config)
+    policy = make_policy(graphdef, train=True)
+    runner = train_lib.init_runner(jax.random.key(1), params, config)
+    remaining = np.int32(iterations)
+    static = dict(phase=phase, policy=policy, config=config)
+
+    start = time.perf_counter()
+    compiled = train_lib.run_chunk.lower(runner, remaining, graphs=graphs, features=features,
+                                         data=data, **static).compile()
+    compile_s = time.perf_counter() - start
+
+    best, cpu_share = float("inf"), 0.0
+    for _ in range(repeats):
+        start, start_cpu = time.perf_counter(), time.process_time()
+        runner, info = compiled(runner, remaining, graphs=graphs, features=features, data=data)
+        jax.block_until_ready((runner, info))
+        wall = time.perf_counter() - start
+        if wall < best:
+            best, cpu_share = wall, (time.process_time() - start_cpu) / wall
+        if not np.all(np.isfinite(np.asarray(info["loss"]))):
+            raise RuntimeError(f"{name}/{phase}: non-finite loss {info['loss']}")
+    s_per_update = best / iterations
+    episodes_per_s = size.batch / s_per_update
+    paper = PAPER_IL_EPISODES_PER_S if phase == "il" else PAPER_RL_EPISODES_PER_S
+    at_envdrop_sizes = phase == "il" and size.batch == ENVDROP_BATCH
+    peak = peak_gb()
+    row = {
+        "size": name, "phase": phase, "batch": size.batch,
+        "params_m": count_parameters(params) / 1e6,
+        "compile_s": compile_s, "s_per_update": s_per_update, "updates_per_s": 1 / s_per_update,
+        "episodes_per_s": episodes_per_s, "vs_paper": episodes_per_s / paper,
+        "vs_envdrop": ENVDROP_S_PER_UPDATE / s_per_update if at_envdrop_sizes else None,
+        "peak_rss_gb": peak, "row_gb": peak - before if exact_peak else None,
+        "device_peak_gb": device_peak_gb(), "load_1m": load, "cpu_cores_used": cpu_share,
+        "loss": float(np.mean(np.asarray(info["loss"]))), "iterations": iterations,
+        "note": size.note,
+    }
+    del compiled, runner, info, params
+    return row
+
+
+def main() -> None:
+    parser = argparse.ArgumentParser(description=__doc__,
+                                     formatter_class=argparse.RawDescriptionHelpFormatter)
+    parser.add_argument("--sizes", default="default,small,envdrop,default_b64",
+                        help=f"comma-separated, from {sorted(SIZES)}")
+    parser.add_argument("--phases", default="il,rl", help="comma-separated: il, rl")
+    parser.add_argument("--iterations", type=int, default=2,
+                        help="updates per timed chunk (the compiled chunk length)")
+    parser.add_argument("--repeats", type=int, default=1, help="timed chunk calls per row")
+    parser.add_argument("--json", help="write the table here as a list of rows")
+    args = parser.parse_args()
+    sizes = [s for s in args.sizes.split(",") if s]
+    phases = [p for p in args.phases.split(",") if p]
+    for s in sizes:
+        if s not in SIZES:
+            parser.error(f"unknown size {s!r}; choose from {sorted(SIZES)}")
+    for p in phases:
+        if p not in ("il", "rl"):
+            parser.error(f"unknown phase {p!r}; choose from il, rl")
+    if args.iterations < 1 or args.repeats < 1:
+        parser.error("--iterations and --repeats must be >= 1")
+    # CPU backends ignore donation of the runner; that is expected, not worth a warning per row.
+    warnings.filterwarnings("ignore", message="Some donated buffers were not usable")
+
+    start = time.perf_counter()
+    graphs, features, data, vocab, budget, num_episodes = load_data(data_dir())
+    print(f"data: {graphs.num_scans} scans, {num_episodes} R2R train episodes, vocab "
+          f"{len(vocab.words)}, tokens {budget.max_tokens}, path {budget.max_path}, features "
+          f"{features.features.shape} {features.features.dtype} (+{4 * ANGLE_REPEAT} angle); "
+          f"ready in {time.perf_counter() - start:.1f} s, resident {resident_gb():.2f} GB")
+    rows = []
+    for name in sizes:
+        for phase in phases:
+            row = measure(name, SIZES[name], phase, vocab_size=len(vocab.words), graphs=graphs,
+                          features=features, data=data, iterations=args.iterations,
+                          repeats=args.repeats)
+            print(f"  {name}/{phase}: compile {row['compile_s']:.1f} s, "
+                  f"{row['s_per_update']:.3f} s/update, {row['episodes_per_s']:.1f} episodes/s",
+                  flush=True)
+            rows.append(row)
+
+    device = jax.devices()[0]
+    print(f"\ndevice: {device.platform} {device.device_kind}, {os.cpu_count()} CPUs, load "
+          f"{' '.join(f'{x:.2f}' for x in os.getloadavg())}; {MAX_STEPS} steps, "
+          f"{budget.max_tokens} tokens, 36 views x {VISUAL_SIZE + 4 * ANGLE_REPEAT} features; "
+          f"{args.iterations} updates per chunk, best of {args.repeats}")
+    print(f"reference: paper (1x RTX 3090) IL {PAPER_IL_EPISODES_PER_S:.1f} episodes/s, RL "
+          f"{PAPER_RL_EPISODES_PER_S:.1f} episodes/s (vs_paper); R2R-EnvDrop PyTorch on this CPU "
+          f"{ENVDROP_S_PER_UPDATE} s per IL update at batch {ENVDROP_BATCH} = "
+          f"{ENVDROP_BATCH / ENVDROP_S_PER_UPDATE:.1f} episodes/s (vs_envdrop)\n")
+    columns = ["size", "phase", "batch", "params_m", "compile_s", "s_per_update",
+               "updates_per_s", "episodes_per_s", "vs_paper", "vs_envdrop", "peak_rss_gb",
+               "row_gb", "cpu_cores_used", "load_1m"]
+    if any(r["device_peak_gb"] is not None for r in rows):
+        columns.append("device_peak_gb")
+    print_table([{k: ("" if v is None else v) for k, v in r.items()} for r in rows], columns)
+    write_json(args.json, rows)
+
+
+if __name__ == "__main__":
+    main()
