@@ -77,6 +77,7 @@ __all__ = [
     "count_parameters",
     "init_policy",
     "make_policy",
+    "byte_dropout",
     "masked_softmax",
     "positional_encoding",
 ]
@@ -219,13 +220,30 @@ def _attend(query: jax.Array, keys: jax.Array, values: jax.Array,
     return weights @ values, weights
 
 
+def byte_dropout(key: jax.Array, x: jax.Array, rate: float) -> jax.Array:
+    """Inverted dropout whose keep mask is read from random bytes.
+
+    One 32-bit random word decides four elements, so the rate is quantised to a multiple of
+    1/256 (0.3 becomes 77/256 = 0.3008, and the kept values are scaled by the exact
+    `256 / (256 - 77)`). On CPU, drawing a Bernoulli per element was a third of an IL update at
+    EnvDrop's sizes (6.5 M draws per step); this is several times cheaper.
+    """
+    threshold = round(rate * 256)
+    if threshold == 0:
+        return x
+    words = jax.random.bits(key, (-(-x.size // 4),), jnp.uint32)
+    random_bytes = jax.lax.bitcast_convert_type(words, jnp.uint8).reshape(-1)[: x.size]
+    keep = random_bytes.reshape(x.shape) >= threshold
+    return jnp.where(keep, x * (256 / (256 - threshold)), 0).astype(x.dtype)
+
+
 def _drop_visual(dropout: nnx.Dropout, features: jax.Array, angle_size: int, *,
                  deterministic: bool, key: jax.Array | None) -> jax.Array:
     """Feature dropout on the visual channels ``[..., :F]`` only (EnvDrop), angles untouched."""
     if deterministic or dropout.rate == 0.0:
         return features
     split = features.shape[-1] - angle_size
-    visual = dropout(features[..., :split], deterministic=False, rngs=key)
+    visual = byte_dropout(key, features[..., :split], dropout.rate)
     return jnp.concatenate([visual, features[..., split:]], axis=-1)
 
 
