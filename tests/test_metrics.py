@@ -10,8 +10,10 @@ import jax.numpy as jnp
 import networkx as nx
 import numpy as np
 import pytest
+import walks
 from hypothesis import HealthCheck, given, settings
 from hypothesis import strategies as st
+from walks import random_walk
 
 from lrxr import metrics
 
@@ -83,25 +85,7 @@ def ref_metrics(d, q, r, th):
 
 
 def pad(paths, width=L, fill=PAD):
-    out = np.full((len(paths), width), fill, np.int32)
-    for b, p in enumerate(paths):
-        out[b, : len(p)] = p
-    return out, np.array([len(p) for p in paths], np.int32)
-
-
-def random_walk(graph, rng, length, jump=0.1):
-    """A walk along edges; with probability `jump` a step teleports to any node."""
-    n = graph.neighbor_count.shape[0]
-    node = int(rng.integers(n))
-    walk = [node]
-    while len(walk) < length:
-        count = int(graph.neighbor_count[node])
-        if count == 0 or rng.random() < jump:
-            node = int(rng.integers(n))
-        else:
-            node = int(graph.neighbors[node, rng.integers(count)])
-        walk.append(node)
-    return walk
+    return walks.pad(paths, width, fill)
 
 
 def call(name, d, q, n, r, m, th=3.0):
