@@ -190,6 +190,12 @@ def _log_probs(records):
     return jax.nn.log_softmax(logits, axis=-1)
 
 
+def _reached_goal(graphs, state, batch, threshold):
+    """[B] bool: the final node lies within `threshold` of the reference goal (SR)."""
+    goal = batch.path[jnp.arange(batch.path.shape[0]), batch.path_length - 1]
+    return metrics.within(graphs.distances[batch.scan_index, state.node, goal], threshold)
+
+
 def imitation_nll(records, valid):
     """Masked cross-entropy of the teacher's actions: `[S, B]` -> scalar (per live step)."""
     log_p = _log_probs(records)
@@ -206,10 +212,7 @@ def il_loss(params, key, batch, *, policy: Policy, graphs, features, config: Tra
                              teacher_probability=config.il.teacher_probability,
                              angle_repeat=config.angle_repeat)
     loss = imitation_nll(records, batch.valid)
-    success = metrics.within(
-        graphs.distances[batch.scan_index, state.node,
-                         batch.path[jnp.arange(batch.path.shape[0]), batch.path_length - 1]],
-        config.threshold)
+    success = _reached_goal(graphs, state, batch, config.threshold)
     return loss, {"loss": loss, "sr": _masked_mean(success.astype(jnp.float32),
                                                    batch.valid.astype(jnp.float32)),
                   "reward": jnp.zeros(())}
@@ -238,10 +241,7 @@ def rl_loss(params, key, batch, *, policy: Policy, graphs, features, config: Tra
     loss = policy_term - config.rl.entropy_weight * entropy_term
     if config.rl.il_weight:
         loss = loss + config.rl.il_weight * imitation_nll(records, batch.valid)
-    success = metrics.within(
-        graphs.distances[batch.scan_index, state.node,
-                         batch.path[jnp.arange(batch.path.shape[0]), batch.path_length - 1]],
-        config.threshold)
+    success = _reached_goal(graphs, state, batch, config.threshold)
     return loss, {"loss": loss, "reward": baseline, "entropy": entropy_term,
                   "sr": _masked_mean(success.astype(jnp.float32), valid)}
 
