@@ -132,12 +132,16 @@ class EvalResult:
         return len(self.instruction_ids)
 
 
-def _batches(episodes, graphs, vocab, budget, batch_size):
+def _keyed_batches(key, episodes, graphs, vocab, budget, batch_size):
+    """`(key, episodes, EpisodeBatch)` per fixed-size chunk of `episodes` (one key each)."""
     from lrxr.data.batching import make_batch
 
-    for start in range(0, len(episodes), batch_size):
+    episodes = list(episodes)
+    starts = range(0, len(episodes), batch_size)
+    for key_batch, start in zip(jax.random.split(key, max(1, len(starts))), starts,
+                                strict=False):
         chunk = episodes[start:start + batch_size]
-        yield chunk, make_batch(chunk, graphs, vocab, budget, batch_size=batch_size)
+        yield key_batch, chunk, make_batch(chunk, graphs, vocab, budget, batch_size=batch_size)
 
 
 def _viewpoints(graphs, scan_index, nodes, length) -> list[str]:
@@ -162,9 +166,8 @@ def evaluate(key, policy: Policy, params, graphs, features, episodes: Sequence, 
     device_graphs = jax.device_put(graphs) if device_graphs is None else device_graphs
     records: dict[str, list[np.ndarray]] = {name: [] for name in STANDARD_METRICS}
     ids, trajectories = [], []
-    for key_batch, (chunk, batch) in zip(
-            jax.random.split(key, max(1, -(-len(episodes) // batch_size))),
-            _batches(list(episodes), graphs, vocab, budget, batch_size), strict=False):
+    for key_batch, chunk, batch in _keyed_batches(key, episodes, graphs, vocab, budget,
+                                                  batch_size):
         state, _ = jit_rollout(key_batch, policy, params, device_graphs, features, batch,
                                max_steps=max_steps, mode=mode, teacher=teacher,
                                angle_repeat=angle_repeat)
@@ -411,9 +414,8 @@ def evaluate_reinit(key, policy: Policy, params, graphs, features, episodes: Seq
     device_graphs = jax.device_put(graphs) if device_graphs is None else device_graphs
     sub_ndtw, sub_sdtw, failures, landmark_total, goals = [], [], [], [], []
     ids, trajectories, segments, failure_log = [], [], [], []
-    for key_batch, (chunk, batch) in zip(
-            jax.random.split(key, max(1, -(-len(episodes) // batch_size))),
-            _batches(list(episodes), graphs, vocab, budget, batch_size), strict=False):
+    for key_batch, chunk, batch in _keyed_batches(key, episodes, graphs, vocab, budget,
+                                                  batch_size):
         record = jax.device_get(reinit_rollout(
             key_batch, policy, params, device_graphs, features, batch, patience=patience,
             threshold=threshold, teacher=teacher, angle_repeat=angle_repeat, mode=mode))
