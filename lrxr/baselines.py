@@ -62,12 +62,11 @@ uniform_random_policy = Policy(start=_no_state, act=_uniform_act)
 @struct.dataclass
 class StraightWalkerState:
     steps: jax.Array  # [] int32, moves made so far
-    direction: jax.Array  # [] float32, relative heading drawn for the first move
 
 
 def _straight_start(params, tokens, length, key=None):
     del params, tokens, length, key
-    return StraightWalkerState(steps=jnp.zeros((), jnp.int32), direction=jnp.zeros(()))
+    return StraightWalkerState(steps=jnp.zeros((), jnp.int32))
 
 
 def _make_straight_act(walk_steps: int):
@@ -84,10 +83,7 @@ def _make_straight_act(walk_steps: int):
         best = jnp.argmin(jnp.where(moves, gap, jnp.inf))
         done_walking = (policy_state.steps >= walk_steps) | ~moves.any()
         action = jnp.where(done_walking, size - 1, best)
-        new_state = StraightWalkerState(steps=policy_state.steps + 1,
-                                        direction=jnp.where(first, wanted,
-                                                            policy_state.direction))
-        return new_state, _one_hot_logits(action, size)
+        return StraightWalkerState(steps=policy_state.steps + 1), _one_hot_logits(action, size)
 
     return act
 
