@@ -9,10 +9,14 @@ between scans), so one shared ``[N, N]`` table serves the whole batch.
 2. ``dtaidistance``: ``dtaidistance.dtw_ndim.distance(..., use_c=True)`` called once per pair on
    the 3-D viewpoint positions (Euclidean cell cost, a different metric: a speed baseline of
    an optimized C DTW; install with ``pip install -e .[bench]``).
-3. ``lrxr``: ``jax.jit(lrxr.metrics.dtw)`` on batches of 256, 4096 and 65536 pairs; compile
-   time is reported separately from the steady-state time. Batches above
-   ``lrxr.metrics._CHUNK`` are length-bucketed inside the jitted computation (one compile
-   holds every bucket shape's kernel, hence the longer compile of those rows).
+3. ``lrxr``: ``jax.jit(lrxr.metrics.dtw)`` on batches of 256, 4096 and 65536 pairs. On CPU
+   with numba installed (a core dependency) this runs the compiled row DP of
+   ``lrxr.dtw_cpu`` through a host callback, episodes over both cores; ``compile_s`` of the
+   first row includes numba's compilation (or its disk-cache load).
+4. ``lrxr (xla wavefront)``: the XLA kernel that serves GPUs/TPUs (``backend="xla"``),
+   measured on this CPU for comparison. Batches above ``lrxr.metrics._CHUNK`` are
+   length-bucketed inside the jitted computation (one compile holds every bucket shape's
+   kernel, hence the longer compile of those rows).
 
 Usage: ``python benchmarks/dtw.py [--json PATH] [--batches 256,4096,65536]``.
 """
@@ -145,25 +149,35 @@ def main(argv=None):
         print("dtaidistance not installed (pip install -e .[bench]); skipping that baseline")
         dtai = None
 
-    # 3. lrxr batched
-    kernel = jax.jit(metrics.dtw)
+    # 3. lrxr batched: jax.jit(lrxr.metrics.dtw) (backend "auto": the compiled CPU kernel on
+    # this machine when numba is installed), and the XLA wavefront that serves accelerators.
     table = jnp.asarray(distances)
-    for batch in batches:
-        args_b = tuple(jnp.asarray(x[:batch]) for x in (q, n, r, m))
-        start = time.perf_counter()
-        out = kernel(table, *args_b).block_until_ready()
-        compile_s = time.perf_counter() - start
-        seconds = best_time(
-            lambda a=args_b: kernel(table, *a).block_until_ready(), repeats=5, min_time=0.2
+    kernels = {"lrxr": jax.jit(metrics.dtw)}
+    if metrics.dtw_cpu.available():
+        kernels["lrxr (xla wavefront)"] = jax.jit(
+            lambda *a: metrics.batched_dtw(*a, backend="xla")
         )
-        row("lrxr", batch, seconds, compile_s)
-        if batch >= args.python_pairs:
-            got = np.asarray(out[: args.python_pairs], np.float64)
-            want = np.asarray(python_values)
-            finite = np.isfinite(want)
-            assert np.array_equal(np.isfinite(got), finite)
-            error = np.max(np.abs(got[finite] - want[finite]) / np.maximum(want[finite], 1e-9))
-            assert error < 1e-5, f"lrxr disagrees with the Python loop: rel. error {error}"
+    for method, kernel in kernels.items():
+        for batch in batches:
+            args_b = tuple(jnp.asarray(x[:batch]) for x in (q, n, r, m))
+            start = time.perf_counter()
+            out = kernel(table, *args_b).block_until_ready()
+            compile_s = time.perf_counter() - start
+            seconds = best_time(
+                lambda a=args_b, k=kernel: k(table, *a).block_until_ready(),
+                repeats=5,
+                min_time=0.2,
+            )
+            row(method, batch, seconds, compile_s)
+            if batch >= args.python_pairs:
+                got = np.asarray(out[: args.python_pairs], np.float64)
+                want = np.asarray(python_values)
+                finite = np.isfinite(want)
+                assert np.array_equal(np.isfinite(got), finite)
+                error = np.max(
+                    np.abs(got[finite] - want[finite]) / np.maximum(want[finite], 1e-9)
+                )
+                assert error < 1e-5, f"{method} disagrees with the Python loop: {error}"
 
     for entry in rows:
         entry["x_python"] = entry["pairs_per_s"] / python["pairs_per_s"]

@@ -18,9 +18,14 @@ Shapes:
 Results are ``[B]`` float32 and never NaN for valid input (length-1 trajectories, identical
 trajectories, unreachable pairs): unreachable nodes give an infinite DTW, hence nDTW ``0``.
 
-The dynamic-time-warping recurrence runs as a wavefront over anti-diagonals, each scan step
-updating whole anti-diagonals for a whole chunk of episodes at once (a ``custom_vmap`` rule
-turns the per-episode core into batch-last kernels). Batches larger than ``_CHUNK`` are
+Every DTW-based value goes through one batched kernel, :func:`batched_dtw` (a ``custom_vmap``
+rule turns the per-episode cores into one batched call), with two backends that agree bit
+for bit. On accelerators it is an XLA wavefront over anti-diagonals, each scan step updating
+whole anti-diagonals for a whole chunk of episodes at once. On CPU (``backend="auto"``, when
+numba is installed) it is the compiled row DP of :mod:`lrxr.dtw_cpu` behind a host
+callback: XLA:CPU runs the wavefront on one core with a gather, a re-gather and a DP pass
+per cell, the compiled DP reads each cost once and uses every core (~2x faster at
+B = 4096, ``benchmarks/dtw.py``). In the XLA kernel, batches larger than ``_CHUNK`` are
 bucketed by length inside the computation (sorted, chunked, each chunk at the smallest of a
 few static shapes via ``lax.switch``), so the same code path serves concrete and traced
 (``jit``) inputs; see :func:`_wavefront`.
@@ -43,6 +48,8 @@ import jax.numpy as jnp
 import numpy as np
 from jax import lax
 from jax.custom_batching import custom_vmap
+
+from lrxr import dtw_cpu
 
 __all__ = [
     "DEFAULT_THRESHOLD",
@@ -67,6 +74,8 @@ __all__ = [
     "success",
     "success_single",
     "weighted_dtw_single",
+    "batched_dtw",
+    "DTW_BACKENDS",
 ]
 
 DEFAULT_THRESHOLD = 3.0
@@ -178,7 +187,7 @@ def _dtw_kernel(table, row_offset, col_node, col_weight):
         table: flat augmented distances (:func:`_augmented_table`).
         row_offset: ``[rows, C]`` int, flat offset of each prediction cell's table row.
         col_node: ``[cols, C]`` int, column (node) of each reference cell.
-        col_weight: ``[cols, C]`` cost multipliers of the reference cells.
+        col_weight: ``[cols, C]`` cost multipliers of the reference cells, or ``None`` (all 1).
 
     Returns:
         ``[C]``: the DP value of the last cell ``(rows - 1, cols - 1)``.
@@ -187,7 +196,9 @@ def _dtw_kernel(table, row_offset, col_node, col_weight):
     cols = col_node.shape[0]
     dtype = table.dtype
     cost = table.at[row_offset[:, None, :] + col_node[None, :, :]].get(mode="promise_in_bounds")
-    cost = (cost * col_weight[None]).reshape(rows * cols, chunk)
+    if col_weight is not None:
+        cost = cost * col_weight[None]
+    cost = cost.reshape(rows * cols, chunk)
     cost = jnp.concatenate([cost, jnp.full((1, chunk), jnp.inf, dtype)])
     even, odd, origin, (final_even, final_slot) = _parity_tables(rows, cols)
     steps, slots = even.shape
@@ -228,9 +239,9 @@ def _augmented_table(distances: jax.Array) -> jax.Array:
 
 
 def _scan_kernel(table, row_offset, col_node, col_weight, outside):
-    """Same contract as :func:`_dtw_kernel`: a ``lax.scan`` over the ``rows + cols - 1``
-    anti-diagonals laid out ``[rows, C]``, costs gathered inside each step (column
-    ``outside`` of the table for cells off the matrix).
+    """Same contract as :func:`_dtw_kernel` (``outside`` here is the table's ``inf`` column):
+    a ``lax.scan`` over the ``rows + cols - 1`` anti-diagonals laid out ``[rows, C]``, costs
+    gathered inside each step.
 
     It computes ~2x the cells of :func:`_dtw_kernel` and copies its two carried
     anti-diagonals every step, but needs no up-front gather: faster for one small chunk
@@ -241,7 +252,8 @@ def _scan_kernel(table, row_offset, col_node, col_weight, outside):
     steps = rows + cols - 1
     margin = ((rows - 1, rows - 1), (0, 0))
     col_node = jnp.pad(col_node, margin, constant_values=-1)[::-1]
-    col_weight = jnp.pad(col_weight, margin, constant_values=1)[::-1]
+    if col_weight is not None:
+        col_weight = jnp.pad(col_weight, margin, constant_values=1)[::-1]
     inf = jnp.asarray(jnp.inf, dtype)
     edge = jnp.full((1, chunk), inf, dtype)
 
@@ -249,9 +261,10 @@ def _scan_kernel(table, row_offset, col_node, col_weight, outside):
         g_tm1, g_tm2 = carry
         start = steps - 1 - t
         node_t = lax.dynamic_slice_in_dim(col_node, start, rows)
-        weight_t = lax.dynamic_slice_in_dim(col_weight, start, rows)
         index = row_offset + jnp.where(node_t < 0, outside, node_t)
-        cost_t = table.at[index].get(mode="promise_in_bounds") * weight_t
+        cost_t = table.at[index].get(mode="promise_in_bounds")
+        if col_weight is not None:
+            cost_t = cost_t * lax.dynamic_slice_in_dim(col_weight, start, rows)
         origin = jnp.where(t == 0, jnp.zeros((), dtype), inf)
         up = jnp.concatenate([edge, g_tm1[:-1]])
         diagonal = jnp.concatenate([jnp.full((1, chunk), origin), g_tm2[:-1]])
@@ -266,6 +279,23 @@ def _scan_kernel(table, row_offset, col_node, col_weight, outside):
 def _bucket_sizes(length: int) -> tuple[int, ...]:
     """Static padded lengths ``8, 16, ..., length`` (each plus one padding cell)."""
     return tuple(min(s, length) + 1 for s in range(_BUCKET, length + _BUCKET, _BUCKET))
+
+
+def _bucket_of(length: jax.Array, sizes: tuple[int, ...]) -> jax.Array:
+    """Index of the smallest padded size in ``sizes`` (:func:`_bucket_sizes`) that holds a
+    path of ``length`` nodes plus its padding cell."""
+    return jnp.clip((length - 1) // _BUCKET, 0, len(sizes) - 1)
+
+
+def _sort_by_key(key: jax.Array, num_keys: int) -> jax.Array:
+    """Permutation that sorts small non-negative int ``key`` (stable): one single-operand
+    sort of ``key * B + position`` (XLA:CPU sorts a lone int32 operand several times faster
+    than a key-value ``argsort``)."""
+    batch = key.shape[0]
+    if num_keys * batch < 2**31:
+        packed = key.astype(jnp.int32) * batch + jnp.arange(batch, dtype=jnp.int32)
+        return lax.sort(packed) % batch
+    return jnp.argsort(key, stable=True)
 
 
 def _wavefront(distances, prediction, prediction_length, reference, reference_length, weight):
@@ -287,7 +317,8 @@ def _wavefront(distances, prediction, prediction_length, reference, reference_le
         distances: ``[N, N]`` (shared) or ``[B, N, N]``.
         prediction: ``[B, L_q]`` int. prediction_length: ``[B]``.
         reference: ``[B, L_r]`` int. reference_length: ``[B]``.
-        weight: ``[B, L_r]`` non-negative cost multipliers of the reference positions.
+        weight: ``[B, L_r]`` non-negative cost multipliers of the reference positions, or
+            ``None`` (plain DTW: no multiplication at all).
 
     Returns:
         ``[B]`` DTW.
@@ -299,49 +330,119 @@ def _wavefront(distances, prediction, prediction_length, reference, reference_le
     table = _augmented_table(distances).reshape(-1)
     pad_node = n
 
-    row_valid = jnp.arange(lq + 1)[:, None] < prediction_length[None, :]  # [L_q + 1, B]
-    row_node = jnp.where(row_valid, jnp.pad(prediction.T, ((0, 1), (0, 0))), pad_node)
+    # Batch-first [B, L + 1] cell tables; kernels take them batch-last.
+    row_valid = jnp.arange(lq + 1)[None, :] < prediction_length[:, None]
+    row_node = jnp.where(row_valid, jnp.pad(prediction, ((0, 0), (0, 1))), pad_node)
     row_offset = row_node * (n + 2)
     if distances.ndim == 3:
-        row_offset = row_offset + jnp.arange(batch)[None, :] * ((n + 1) * (n + 2))
-    col_valid = jnp.arange(lr + 1)[:, None] < reference_length[None, :]  # [L_r + 1, B]
-    col_node = jnp.where(col_valid, jnp.pad(reference.T, ((0, 1), (0, 0))), pad_node)
-    col_weight = jnp.where(col_valid, jnp.pad(weight.T, ((0, 1), (0, 0))), 1).astype(dtype)
+        row_offset = row_offset + jnp.arange(batch)[:, None] * ((n + 1) * (n + 2))
+    col_valid = jnp.arange(lr + 1)[None, :] < reference_length[:, None]
+    col_node = jnp.where(col_valid, jnp.pad(reference, ((0, 0), (0, 1))), pad_node)
+    col_weight = None
+    if weight is not None:
+        col_weight = jnp.where(col_valid, jnp.pad(weight, ((0, 0), (0, 1))), 1).astype(dtype)
+
+    def batch_last(episodes=slice(None)):
+        # Materialised (and kept out of the cost gather's index computation, where XLA would
+        # redo the gather and transpose per cell).
+        return lax.optimization_barrier(
+            (row_offset[episodes].T, col_node[episodes].T,
+             None if col_weight is None else col_weight[episodes].T)
+        )
 
     if batch <= _CHUNK:
-        return _scan_kernel(table, row_offset, col_node, col_weight, n + 1)
+        return _scan_kernel(table, *batch_last(), n + 1)
 
     row_sizes, col_sizes = _bucket_sizes(lq), _bucket_sizes(lr)
-    row_bucket = jnp.searchsorted(jnp.asarray(row_sizes), prediction_length + 1)
-    col_bucket = jnp.searchsorted(jnp.asarray(col_sizes), reference_length + 1)
-    order = jnp.argsort(row_bucket * len(col_sizes) + col_bucket, stable=True)
+    row_bucket = _bucket_of(prediction_length, row_sizes)
+    col_bucket = _bucket_of(reference_length, col_sizes)
+    order = _sort_by_key(row_bucket * len(col_sizes) + col_bucket, len(row_sizes) * len(col_sizes))
     chunks = -(-batch // _CHUNK)
-    # Sorted episodes, the last one repeated to fill the last chunk: [chunks, ..., C].
+    # Sorted episodes, the last one repeated to fill the last chunk: [chunks, C].
     order_padded = jnp.concatenate([order, jnp.full(chunks * _CHUNK - batch, order[-1])])
-
-    def split(a):  # [X, B] -> [chunks, X, C] in sorted order
-        a = a[:, order_padded].reshape(a.shape[0], chunks, _CHUNK)
-        return jnp.moveaxis(a, 1, 0)
+    chunk_episodes = order_padded.reshape(chunks, _CHUNK)
 
     def branch(rows, cols):
         def run(row_offset, col_node, col_weight):
-            return _dtw_kernel(table, row_offset[:rows], col_node[:cols], col_weight[:cols])
+            weight = None if col_weight is None else col_weight[:cols]
+            return _dtw_kernel(table, row_offset[:rows], col_node[:cols], weight)
 
         return run
 
     branches = [branch(rows, cols) for rows in row_sizes for cols in col_sizes]
-    chunk_rows = row_bucket[order_padded].reshape(chunks, _CHUNK).max(axis=1)
-    chunk_cols = col_bucket[order_padded].reshape(chunks, _CHUNK).max(axis=1)
+    chunk_rows = row_bucket[chunk_episodes].max(axis=1)
+    chunk_cols = col_bucket[chunk_episodes].max(axis=1)
     chunk_branch = chunk_rows * len(col_sizes) + chunk_cols
 
     def one(xs):
-        index, *episode = xs
-        return lax.switch(index, branches, *episode)
+        index, episodes = xs
+        return lax.switch(index, branches, *batch_last(episodes))
 
-    sorted_out = lax.map(
-        one, (chunk_branch, split(row_offset), split(col_node), split(col_weight))
-    ).reshape(-1)[:batch]
+    sorted_out = lax.map(one, (chunk_branch, chunk_episodes)).reshape(-1)[:batch]
     return jnp.zeros((batch,), dtype).at[order].set(sorted_out, unique_indices=True)
+
+
+DTW_BACKENDS = ("auto", "xla", "cpu")
+"""Kernels of :func:`batched_dtw`: ``"xla"`` the wavefront (:func:`_wavefront`, any
+platform), ``"cpu"`` the compiled row DP of :mod:`lrxr.dtw_cpu` (host CPU, needs numba),
+``"auto"`` the CPU kernel when the computation runs on CPU and numba is installed, else XLA."""
+
+
+def batched_dtw(
+    distances: jax.Array,
+    prediction: jax.Array,
+    prediction_length: jax.Array,
+    reference: jax.Array,
+    reference_length: jax.Array,
+    weight: jax.Array | None = None,
+    *,
+    backend: str = "auto",
+) -> jax.Array:
+    """Batched (weighted) DTW, the one kernel behind :func:`dtw`, :func:`ndtw`, :func:`sdtw`
+    and the focal rewards. Works under ``jit`` and ``vmap``; every backend gives the same
+    values (bit for bit: the same float32 operations per cell).
+
+    Args:
+        distances: ``[N, N]`` (shared) or ``[B, N, N]``.
+        prediction: ``[B, L_q]`` int, padded. prediction_length: ``[B]`` int.
+        reference: ``[B, L_r]`` int, padded. reference_length: ``[B]`` int.
+        weight: ``[B, L_r]`` non-negative cost multipliers of the reference positions
+            (focal reward, Eq. 1), or ``None`` (plain DTW).
+        backend: one of :data:`DTW_BACKENDS`.
+
+    Returns:
+        ``[B]`` DTW, the dtype of ``distances``.
+    """
+    if backend not in DTW_BACKENDS:
+        raise ValueError(f"backend must be one of {DTW_BACKENDS}, got {backend!r}")
+    args = (distances, prediction, prediction_length, reference, reference_length)
+    if weight is not None:
+        args += (weight,)
+
+    def xla(*args):
+        return _wavefront(*args[:5], args[5] if weight is not None else None)
+
+    if backend == "xla" or (backend == "auto" and not dtw_cpu.available()):
+        return xla(*args)
+    if backend == "cpu" and not dtw_cpu.available():
+        raise RuntimeError("backend='cpu' needs numba (pip install numba)")
+
+    def cpu(*args):
+        result = jax.ShapeDtypeStruct(prediction.shape[:1], distances.dtype)
+        return jax.pure_callback(dtw_cpu.weighted_dtw, result, *args, vmap_method="sequential")
+
+    if backend == "cpu":
+        return cpu(*args)
+    return lax.platform_dependent(*args, cpu=cpu, default=xla)
+
+
+def _broadcast_unbatched(axis_size, batched, arrays):
+    """Gives every array of a custom-vmap rule the leading batch axis (unbatched ones
+    broadcast)."""
+    return tuple(
+        a if b else jnp.broadcast_to(a, (axis_size, *jnp.shape(a)))
+        for a, b in zip(arrays, batched, strict=True)
+    )
 
 
 @custom_vmap
@@ -368,16 +469,13 @@ def weighted_dtw_single(
         scalar float.
     """
     args = (prediction, prediction_length, reference, reference_length, reference_weight)
-    return _wavefront(distances, *(jnp.asarray(a)[None] for a in args))[0]
+    return batched_dtw(distances, *(jnp.asarray(a)[None] for a in args))[0]
 
 
 @weighted_dtw_single.def_vmap
 def _weighted_dtw_vmap(axis_size, in_batched, distances, *episode):
-    episode = tuple(
-        a if batched else jnp.broadcast_to(a, (axis_size, *jnp.shape(a)))
-        for a, batched in zip(episode, in_batched[1:], strict=True)
-    )
-    return _wavefront(distances, *episode), True
+    episode = _broadcast_unbatched(axis_size, in_batched[1:], episode)
+    return batched_dtw(distances, *episode), True
 
 
 def dtw_single(
@@ -402,10 +500,20 @@ def dtw_single(
     Returns:
         scalar float, metres (``inf`` if some node pair on every alignment is unreachable).
     """
-    weight = jnp.ones(jnp.shape(reference), distances.dtype)
-    return weighted_dtw_single(
-        distances, prediction, prediction_length, reference, reference_length, weight
-    )
+    return _plain_dtw_single(distances, prediction, prediction_length, reference, reference_length)
+
+
+@custom_vmap
+def _plain_dtw_single(distances, prediction, prediction_length, reference, reference_length):
+    """:func:`weighted_dtw_single` with unit weights, minus the multiplications."""
+    args = (prediction, prediction_length, reference, reference_length)
+    return batched_dtw(distances, *(jnp.asarray(a)[None] for a in args))[0]
+
+
+@_plain_dtw_single.def_vmap
+def _plain_dtw_vmap(axis_size, in_batched, distances, *episode):
+    episode = _broadcast_unbatched(axis_size, in_batched[1:], episode)
+    return batched_dtw(distances, *episode), True
 
 
 def ndtw_single(

@@ -341,8 +341,12 @@ def test_bad_input_raises_clear_errors():
         metrics.ndtw(d, q, n, q, n, threshold=0.0)
 
 
-def test_large_batches_run_in_chunks(monkeypatch):
-    """Batches above _CHUNK are split into chunks; results do not depend on it."""
+BACKENDS = ("xla", "cpu") if metrics.dtw_cpu.available() else ("xla",)
+
+
+@pytest.mark.parametrize("backend", BACKENDS)
+def test_large_batches_run_in_chunks(monkeypatch, backend):
+    """Batches above _CHUNK are split into chunks (XLA); results do not depend on it."""
     rng = np.random.default_rng(11)
     d = rng.random((7, 7)).astype(np.float32) * 5
     d = d + d.T
@@ -352,17 +356,15 @@ def test_large_batches_run_in_chunks(monkeypatch):
     m = rng.integers(1, 4, 11).astype(np.int32)
     whole = [ref_dtw(d, q[b, : n[b]], r[b, : m[b]]) for b in range(11)]
     monkeypatch.setattr(metrics, "_CHUNK", 3)
-    chunked = jax.vmap(metrics.dtw_single, in_axes=(None, 0, 0, 0, 0))(d, q, n, r, m)
+    chunked = metrics.batched_dtw(d, q, n, r, m, backend=backend)
     np.testing.assert_allclose(chunked, whole, rtol=1e-6)
-    per_episode = jax.vmap(metrics.dtw_single)(np.stack([d] * 11), q, n, r, m)
+    per_episode = metrics.batched_dtw(np.stack([d] * 11), q, n, r, m, backend=backend)
     np.testing.assert_allclose(per_episode, whole, rtol=1e-6)
 
 
-def test_length_buckets_are_exact_and_bit_identical(monkeypatch):
-    """Large batches are sorted into static length buckets (several ``lax.switch`` branches
-    here, and chunks that mix buckets); every episode's DTW is the same, bit for bit, as
-    with the single full-shape kernel, with shared and per-episode distances, weights,
-    unreachable pairs, under jit and with concrete inputs."""
+def bucket_case():
+    """23 episodes of 1-20 nodes on a 9-node graph with an unreachable node, focal-style
+    weights (1 or 10), extreme shapes; and the reference DTW of each."""
     rng = np.random.default_rng(12)
     size, batch, length = 9, 23, 20  # buckets 8/16/20 on both axes
     d = rng.random((size, size)).astype(np.float32) * 5
@@ -378,15 +380,117 @@ def test_length_buckets_are_exact_and_bit_identical(monkeypatch):
     w = np.where(rng.random((batch, length)) < 0.3, 10.0, 1.0).astype(np.float32)
     want = [ref_dtw(d, q[b, : n[b]], r[b, : m[b]], list(w[b, : m[b]])) for b in range(batch)]
     assert np.isinf(want).any() and np.isfinite(want).any()
+    return d, q, n, r, m, w, want
 
-    def batched(distances, in_axes):
-        return jax.vmap(metrics.weighted_dtw_single, in_axes=in_axes)(distances, q, n, r, m, w)
 
-    full = batched(d, (None, 0, 0, 0, 0, 0))  # B <= _CHUNK: one kernel
+def test_length_buckets_are_exact_and_bit_identical(monkeypatch):
+    """Large batches are sorted into static length buckets (several ``lax.switch`` branches
+    here, and chunks that mix buckets); every episode's DTW is the same, bit for bit, as
+    with the single full-shape kernel, with shared and per-episode distances, weights,
+    unreachable pairs, under jit and with concrete inputs."""
+    d, q, n, r, m, w, want = bucket_case()
+    batch = len(want)
+
+    def batched(distances):
+        return metrics.batched_dtw(distances, q, n, r, m, w, backend="xla")
+
+    full = batched(d)  # B <= _CHUNK: one kernel
     monkeypatch.setattr(metrics, "_CHUNK", 4)
-    shared = batched(d, (None, 0, 0, 0, 0, 0))
-    per_episode = batched(np.stack([d] * batch), 0)
-    traced = jax.jit(lambda dd: batched(dd, (None, 0, 0, 0, 0, 0)))(d)
+    shared = batched(d)
+    per_episode = batched(np.stack([d] * batch))
+    traced = jax.jit(batched)(d)
     np.testing.assert_allclose(full, want, rtol=1e-5)
     for got in (shared, per_episode, traced):
         np.testing.assert_array_equal(got, full)
+
+
+needs_numba = pytest.mark.skipif(
+    not metrics.dtw_cpu.available(), reason="numba is not installed: no CPU DTW kernel"
+)
+
+
+@needs_numba
+@pytest.mark.parametrize("chunk", [256, 5])
+def test_cpu_and_xla_kernels_agree_bit_for_bit(graphs, monkeypatch, chunk):
+    """The compiled row DP and the XLA wavefront (one kernel, or length buckets when the
+    batch exceeds ``_CHUNK``) give identical float32 values on random walks over real graphs,
+    weighted or not, shared or per-episode distances, concrete or under ``jit``."""
+    monkeypatch.setattr(metrics, "_CHUNK", chunk)
+    rng = np.random.default_rng(chunk)
+    batch = 24
+    g = graphs[2]
+    size = g.distances.shape[0]
+    paths = [random_walk(g, rng, int(rng.integers(1, L + 1))) for _ in range(2 * batch)]
+    q, n = pad(paths[:batch])
+    r, m = pad(paths[batch:])
+    w = np.where(rng.random((batch, L)) < 0.2, 10.0, 1.0).astype(np.float32)
+    tables = (g.distances, np.stack([graphs[b % 3].distances for b in range(batch)]))
+    for table in tables:
+        assert table.shape[-1] == size
+        for weight in (None, w):
+            cpu = metrics.batched_dtw(table, q, n, r, m, weight, backend="cpu")
+            xla = metrics.batched_dtw(table, q, n, r, m, weight, backend="xla")
+            auto = jax.jit(metrics.batched_dtw)(table, q, n, r, m, weight)
+            np.testing.assert_array_equal(cpu, xla)
+            np.testing.assert_array_equal(auto, cpu)
+    finite = np.isfinite(cpu)
+    assert finite.any()
+    want = [ref_dtw(tables[1][b], q[b, : n[b]], r[b, : m[b]], list(w[b, : m[b]]))
+            for b in range(batch)]
+    assert_close(cpu, want, "weighted dtw, per-episode distances")
+
+
+@needs_numba
+def test_auto_backend_runs_the_cpu_kernel_on_cpu():
+    """Under jit on CPU the metrics lower to the host callback of the compiled kernel; with
+    ``backend="xla"`` to the wavefront scan."""
+    d = np.ones((4, 4), np.float32)
+    q = np.zeros((3, 5), np.int32)
+    n = np.ones(3, np.int32)
+    auto = jax.jit(metrics.dtw).lower(d, q, n, q, n).as_text()
+    xla = jax.jit(lambda *a: metrics.batched_dtw(*a, backend="xla")).lower(d, q, n, q, n)
+    assert "callback" in auto and "while" not in auto
+    assert "callback" not in xla.as_text()
+
+
+def test_backend_choice_and_missing_numba(monkeypatch):
+    d = np.ones((4, 4), np.float32)
+    q = np.zeros((2, 3), np.int32)
+    n = np.array([1, 3], np.int32)
+    with pytest.raises(ValueError, match="backend must be one of"):
+        metrics.batched_dtw(d, q, n, q, n, backend="gpu")
+    monkeypatch.setattr(metrics.dtw_cpu, "numba", None)
+    with pytest.raises(RuntimeError, match="needs numba"):
+        metrics.batched_dtw(d, q, n, q, n, backend="cpu")
+    np.testing.assert_array_equal(metrics.batched_dtw(d, q, n, q, n), [1.0, 3.0])
+
+
+@needs_numba
+def test_cpu_kernel_is_memory_safe_on_unchecked_traced_input():
+    """Under jit nothing validates lengths or node ids; the compiled kernel clamps them
+    instead of reading outside its arrays (garbage in, a defined value out, no crash)."""
+    d = np.arange(16, dtype=np.float32).reshape(4, 4)
+    q = np.array([[0, 99, -5], [3, 2, 1]], np.int32)
+    n = np.array([0, 7], np.int32)  # 0 -> 1 node, 7 -> all 3
+    out = jax.jit(metrics.dtw)(d, q, n, q, n)
+    want = [ref_dtw(d, [0], [0]), ref_dtw(d, [3, 2, 1], [3, 2, 1])]
+    np.testing.assert_array_equal(out, want)
+
+
+@needs_numba
+def test_cpu_kernel_serves_concurrent_threads():
+    """Two Python threads evaluating at once (the kernel's thread pool is entered under a
+    lock) give the same numbers as one."""
+    from concurrent.futures import ThreadPoolExecutor
+
+    rng = np.random.default_rng(3)
+    d = rng.random((30, 30)).astype(np.float32)
+    batch = metrics.dtw_cpu._PARALLEL_MIN_BATCH  # the multi-threaded kernel
+    q = rng.integers(0, 30, (batch, 12)).astype(np.int32)
+    n = rng.integers(1, 13, batch).astype(np.int32)
+    kernel = jax.jit(metrics.dtw)
+    want = np.asarray(kernel(d, q, n, q[::-1], n[::-1]))
+    with ThreadPoolExecutor(2) as pool:
+        results = list(pool.map(lambda _: np.asarray(kernel(d, q, n, q[::-1], n[::-1])), range(8)))
+    for got in results:
+        np.testing.assert_array_equal(got, want)

@@ -1,0 +1,122 @@
+"""The DTW recurrence compiled for the host CPU with numba: the fast path of lrxr's metrics on CPU.
+
+On accelerators, and wherever numba is missing, :mod:`lrxr.metrics` runs its XLA wavefront
+kernel. XLA:CPU executes that wavefront (a ``lax.scan`` over anti-diagonals, costs gathered in
+bulk) on one core with a gather, a re-gather and a DP pass per cell; a compiled row-by-row DP
+reads each cost once, keeps the two DP rows in L1 and runs episodes in parallel threads, so
+it is several times faster on the same data. Both evaluate the same float32 operations per
+cell (``cost * weight`` then ``cost + min(min(up, left), diagonal)``; ``min`` is exact), so
+the two backends agree bit for bit.
+
+Recurrence (Ilharco et al. 2019): ``D[0, 0] = 0``, ``D[i, 0] = D[0, j] = inf`` otherwise,
+``D[i, j] = w_j d(q_i, r_j) + min(D[i-1, j], D[i, j-1], D[i-1, j-1])``, DTW ``= D[n, m]``.
+Each episode updates one whole DP row per outer step; the episodes of a batch run
+concurrently over the host's cores (``numba.prange``).
+
+The kernel is compiled on first use (cached on disk by numba) and is called under ``jit``
+through ``jax.pure_callback`` (see :func:`lrxr.metrics.batched_dtw`).
+"""
+
+from __future__ import annotations
+
+import threading
+
+import numpy as np
+
+try:
+    import numba
+except ImportError:  # the XLA kernel serves instead
+    numba = None
+
+__all__ = ["available", "weighted_dtw"]
+
+_PARALLEL_MIN_BATCH = 512
+"""Below this many episodes one thread is faster than waking the thread pool."""
+
+_LOCK = threading.Lock()
+"""numba's default (workqueue) threading layer must not be entered by two threads at once;
+XLA may run two callbacks concurrently."""
+
+
+def available() -> bool:
+    """Whether numba is installed (else :mod:`lrxr.metrics` uses its XLA kernel on CPU too)."""
+    return numba is not None
+
+
+def _episode(table, q, n, r, m, w, weighted, prev, cur):
+    """DTW of one episode: ``table`` ``[N, N]``, paths ``q[:n]``, ``r[:m]``, weights ``w``;
+    ``prev`` / ``cur`` are two ``[m + 1]`` row buffers."""
+    inf = np.float32(np.inf)
+    prev[0] = 0
+    for j in range(1, m + 1):
+        prev[j] = inf
+    for i in range(n):
+        row = table[q[i]]
+        cur[0] = inf
+        for j in range(m):
+            cost = row[r[j]] * w[j] if weighted else row[r[j]]
+            cur[j + 1] = cost + min(min(prev[j + 1], cur[j]), prev[j])
+        prev, cur = cur, prev
+    return prev[m]
+
+
+def _batch(tables, per_episode, q, n, r, m, w, weighted, out):
+    """Fills ``out[b]`` with the DTW of episode ``b``, episodes spread over the threads."""
+    batch, width = r.shape
+    for b in _prange(batch):
+        prev = np.empty(width + 1, tables.dtype)
+        cur = np.empty(width + 1, tables.dtype)
+        table = tables[b] if per_episode else tables[0]
+        weights = w[b] if weighted else w[0]
+        out[b] = _compiled_episode(table, q[b], n[b], r[b], m[b], weights, weighted, prev, cur)
+
+
+if numba is not None:
+    _prange = numba.prange
+    _compiled_episode = numba.njit(inline="always", boundscheck=False, cache=True)(_episode)
+    _KERNELS = {
+        parallel: numba.njit(parallel=parallel, boundscheck=False, cache=True)(_batch)
+        for parallel in (False, True)
+    }
+
+
+def weighted_dtw(distances, prediction, prediction_length, reference, reference_length,
+                 weight=None) -> np.ndarray:
+    """Batched (weighted) DTW on the host; the contract of the XLA kernel in
+    :mod:`lrxr.metrics`.
+
+    Inputs are clamped so that no memory outside the arrays is ever read (lengths into
+    ``[1, L]``, node indices into ``[0, N)``); the public metric wrappers validate concrete
+    input and report bad values, traced input is the caller's promise.
+
+    Args:
+        distances: ``[N, N]`` (shared) or ``[B, N, N]`` float32/float64, ``inf`` unreachable.
+        prediction: ``[B, L_q]`` int. prediction_length: ``[B]`` int.
+        reference: ``[B, L_r]`` int. reference_length: ``[B]`` int.
+        weight: ``[B, L_r]`` non-negative cost multipliers of the reference positions, or
+            ``None`` (plain DTW).
+
+    Returns:
+        ``[B]`` DTW, the dtype of ``distances``.
+    """
+    if numba is None:
+        raise RuntimeError("lrxr.dtw_cpu needs numba (pip install numba)")
+    tables = np.asarray(distances)
+    per_episode = tables.ndim == 3
+    if not per_episode:
+        tables = tables[None]
+    num_nodes = tables.shape[-1]
+    prediction = np.clip(np.asarray(prediction), 0, num_nodes - 1).astype(np.int32)
+    reference = np.clip(np.asarray(reference), 0, num_nodes - 1).astype(np.int32)
+    batch = prediction.shape[0]
+    n = np.clip(np.asarray(prediction_length), 1, prediction.shape[1]).astype(np.int32)
+    m = np.clip(np.asarray(reference_length), 1, reference.shape[1]).astype(np.int32)
+    weighted = weight is not None
+    w = np.asarray(weight, tables.dtype) if weighted else np.ones((1, 1), tables.dtype)
+    out = np.empty(batch, tables.dtype)
+    if batch == 0:
+        return out
+    parallel = batch >= _PARALLEL_MIN_BATCH
+    with _LOCK:
+        _KERNELS[parallel](tables, per_episode, prediction, n, reference, m, w, weighted, out)
+    return out
