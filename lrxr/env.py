@@ -63,9 +63,30 @@ class Observation:
     teacher_action: jax.Array  # [] int32, the oracle slot (IL targets, the teacher policy)
 
 
+_PI = np.float32(np.pi)
+_TWO_PI = np.float32(2 * np.pi)
+
+
+def _mod_two_pi(x: jax.Array) -> jax.Array:
+    """`jnp.mod(x, 2pi)` without `fmod`, which XLA:CPU evaluates one element at a time.
+
+    For `|x| < 4 * 2pi` the truncated remainder is one or two subtractions of `4pi` and `2pi`, each
+    exact (Sterbenz), so the result is bit-identical to `jnp.mod`; larger `|x|` take
+    `x - 2pi * floor(x / 2pi)`, within a few ulp of it.
+    """
+    size = jnp.abs(x)
+    near = jnp.where(size >= 2 * _TWO_PI, size - 2 * _TWO_PI, size)
+    near = jnp.where(near >= _TWO_PI, near - _TWO_PI, near)
+    far = size - _TWO_PI * jnp.floor(size / _TWO_PI)
+    far = jnp.clip(jnp.where(far >= _TWO_PI, far - _TWO_PI, far), 0, None)
+    truncated = jnp.copysign(jnp.where(size < 4 * _TWO_PI, near, far), x)  # fmod(x, 2pi)
+    return jnp.where(truncated < 0, truncated + _TWO_PI, truncated)
+
+
 def wrap_angle(angle: jax.Array) -> jax.Array:
-    """Wraps radians into (-pi, pi]."""
-    return jnp.pi - jnp.mod(jnp.pi - angle, 2 * jnp.pi)
+    """Wraps radians into (-pi, pi]: `pi - mod(pi - angle, 2pi)` (see `_mod_two_pi`)."""
+    angle = jnp.asarray(angle, jnp.float32)
+    return _PI - _mod_two_pi(_PI - angle)
 
 
 # ----------------------------------------------------------------------------- reset / step
@@ -104,11 +125,12 @@ def reset(graphs, batch, *, max_steps: int = 20) -> EnvState:
 
 def _advance_progress(state: EnvState, node: jax.Array) -> jax.Array:
     """First reference position after `progress` that holds `node`, else `progress`."""
-    positions = jnp.arange(state.reference.shape[0])
+    size = state.reference.shape[0]
+    positions = jnp.arange(size, dtype=jnp.int32)
     ahead = (positions > state.progress) & (positions < state.reference_length)
     hit = ahead & (state.reference == node)
-    first = jnp.argmax(hit)
-    return jnp.where(hit.any(), first, state.progress).astype(jnp.int32)
+    first = jnp.min(jnp.where(hit, positions, size))  # a min-reduce is cheaper than argmax
+    return jnp.where(first < size, first, state.progress).astype(jnp.int32)
 
 
 def step_episode(graphs, state: EnvState, action: jax.Array) -> EnvState:
@@ -173,8 +195,10 @@ def place_episode(graphs, state: EnvState, node: jax.Array, heading: jax.Array,
 def _slot_of(graphs, scan_index, node, target_node) -> jax.Array:
     """The neighbour slot of `node` that leads to `target_node`, or -1 when none does."""
     neighbors = graphs.neighbors[scan_index, node]
+    max_degree = neighbors.shape[-1]
     hit = (neighbors == target_node) & (target_node != PAD)
-    return jnp.where(hit.any(), jnp.argmax(hit), -1).astype(jnp.int32)
+    first = jnp.min(jnp.where(hit, jnp.arange(max_degree, dtype=jnp.int32), max_degree))
+    return jnp.where(first < max_degree, first, -1).astype(jnp.int32)
 
 
 def teacher_episode(graphs, state: EnvState, *, kind: TeacherKind = "path") -> jax.Array:
@@ -215,20 +239,42 @@ def teacher_action(graphs, state: EnvState, *, kind: TeacherKind = "path") -> ja
 # ----------------------------------------------------------------------------- observe
 
 
-def _panorama_angle_features(heading: jax.Array, repeat: int) -> jax.Array:
-    """`angle_features` of the 36 views relative to `heading`, `[V, 4 * repeat]`.
-
-    Uses `sin(v - h) = sin v cos h - cos v sin h` (and the cosine twin) with the views' constant
-    sines and cosines, so a step costs two transcendentals per agent instead of 72.
-    """
+def _panorama_angle_tables() -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """Constant `[V * 4]` tables with `angle_features(view - h) = cos h * A + sin h * B + C`."""
     view_heading, view_elevation = features_lib.panorama_angles()
-    sin_h, cos_h = jnp.sin(heading), jnp.cos(heading)
-    base = jnp.stack([
-        np.sin(view_heading) * cos_h - np.cos(view_heading) * sin_h,
-        np.cos(view_heading) * cos_h + np.sin(view_heading) * sin_h,
-        jnp.broadcast_to(np.sin(view_elevation), view_heading.shape),
-        jnp.broadcast_to(np.cos(view_elevation), view_heading.shape)], axis=-1)
-    return features_lib.tile_angles(base, repeat)
+    sin_v, cos_v = np.sin(view_heading), np.cos(view_heading)
+    zeros = np.zeros_like(sin_v)
+    a = np.stack([sin_v, cos_v, zeros, zeros], axis=-1)
+    b = np.stack([-cos_v, sin_v, zeros, zeros], axis=-1)
+    c = np.stack([zeros, zeros, np.sin(view_elevation), np.cos(view_elevation)], axis=-1)
+    return tuple(t.reshape(-1).astype(np.float32) for t in (a, b, c))
+
+
+def _panorama_angle_features(sin_h: jax.Array, cos_h: jax.Array, repeat: int) -> jax.Array:
+    """`angle_features` of the 36 views relative to a heading `h`, `[V, 4 * repeat]`.
+
+    `sin(v - h) = sin v cos h - cos v sin h` and its cosine twin with the views' constant sines
+    and cosines, so a step needs the heading's sine and cosine only. The products are formed on
+    the flat `[V * 4]` layout, which XLA:CPU vectorises (on `[V, 4]` it does not).
+    """
+    a, b, c = _panorama_angle_tables()
+    flat = cos_h * a + sin_h * b + c
+    return features_lib.tile_angles(flat.reshape(features_lib.NUM_VIEWS, 4), repeat)
+
+
+def _interleave(*planes: jax.Array) -> jax.Array:
+    """`jnp.stack(planes, axis=-1)` as one-hot sums, `[..., len(planes)]`, bit for bit equal.
+
+    XLA:CPU fuses the planes' producers into a concatenation along the last axis and evaluates
+    each output element through a branch, one scalar at a time (4x the sine / cosine work, no
+    vectorisation); `sum_p plane_p * onehot_p` is elementwise, so each plane is computed once per
+    row and the short last axis vectorises. Exact for finite planes (`x * 1 + 0 == x`).
+    """
+    eye = np.eye(len(planes), dtype=np.float32)
+    out = planes[0][..., None] * eye[0]
+    for plane, onehot in zip(planes[1:], eye[1:], strict=True):
+        out = out + plane[..., None] * onehot
+    return out
 
 
 def observe_episode(graphs, features, state: EnvState, *, angle_repeat: int = 32,
@@ -248,8 +294,12 @@ def observe_episode(graphs, features, state: EnvState, *, angle_repeat: int = 32
     relative_heading = jnp.where(move_mask, wrap_angle(absolute_heading - state.heading), 0.0)
     elevation = jnp.where(move_mask, elevation, 0.0)
 
-    pano_angles = _panorama_angle_features(state.heading, angle_repeat)
-    cand_angles = features_lib.angle_features(relative_heading, elevation, repeat=angle_repeat)
+    sin_h, cos_h = features_lib.sincos(state.heading)
+    pano_angles = _panorama_angle_features(sin_h, cos_h, angle_repeat)
+    # The sines and cosines need no wrapping and no mask (masked rows are zeroed below).
+    sin_r, cos_r = features_lib.sincos(absolute_heading - state.heading)
+    sin_e, cos_e = features_lib.sincos(graphs.neighbor_elevation[s, node])
+    cand_angles = features_lib.tile_angles(_interleave(sin_r, cos_r, sin_e, cos_e), angle_repeat)
     if features is None:
         panorama = pano_angles
         cand_visual = jnp.zeros((max_degree, 0), pano_angles.dtype)

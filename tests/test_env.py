@@ -161,3 +161,18 @@ def test_step_compiles_once_across_batches(world):
         state = env.reset(graphs, _batch(world, [_episode(path)], batch_size=4), max_steps=6)
         final, _ = run(state)
         assert not np.isnan(np.asarray(final.heading)).any()
+
+
+def test_wrap_angle_matches_the_mod_formula():
+    rng = np.random.default_rng(0)
+    near = np.concatenate([rng.uniform(-20, 20, 100_000), np.arange(-8, 9) * np.pi,
+                           np.arange(-8, 9) * np.float32(np.pi), [0.0, -0.0]]).astype(np.float32)
+    reference = np.asarray(jax.jit(lambda a: jnp.pi - jnp.mod(jnp.pi - a, 2 * jnp.pi))(near))
+    got = np.asarray(jax.jit(env.wrap_angle)(near))
+    np.testing.assert_array_equal(got, reference)  # bit for bit where |pi - a| < 8 pi
+    far = rng.uniform(-1e4, 1e4, 100_000).astype(np.float32)
+    wrapped = np.asarray(jax.jit(env.wrap_angle)(far))
+    assert np.all((wrapped > -np.pi) & (wrapped <= np.float32(np.pi)))
+    turns = (far.astype(np.float64) - wrapped) / (2 * np.pi)
+    np.testing.assert_allclose(turns, np.round(turns), atol=1e-6)  # same direction
+    assert np.isnan(env.wrap_angle(jnp.float32(np.nan)))

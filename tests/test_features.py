@@ -19,6 +19,7 @@ from hypothesis import strategies as st
 from lrxr.features import (
     GEOMETRIC_CHANNELS,
     NUM_VIEWS,
+    SINCOS_ACCURATE_RANGE,
     TSV_FIELDS,
     ConcatenatedFeatures,
     FeatureError,
@@ -39,6 +40,7 @@ from lrxr.features import (
     load_tsv,
     load_visibility,
     panorama_angles,
+    sincos,
     stack_rows,
     table_rows,
     view_index,
@@ -145,6 +147,35 @@ def test_angle_features_layout_and_jit():
     np.testing.assert_allclose(out[0, 1], reference[:12], rtol=1e-6)
     with pytest.raises(ValueError, match="repeat"):
         angle_features(h, e, repeat=0)
+
+
+def test_sincos_matches_float64_reference():
+    rng = np.random.default_rng(0)
+    x = np.concatenate([
+        rng.uniform(-2 * np.pi, 2 * np.pi, 200_000), rng.uniform(-100, 100, 50_000),
+        rng.uniform(-SINCOS_ACCURATE_RANGE, SINCOS_ACCURATE_RANGE, 50_000),
+        np.arange(-64, 65) * np.pi / 4, [0.0, -0.0, 1e-30, -1e-30, 1e-4, SINCOS_ACCURATE_RANGE],
+    ]).astype(np.float32)
+    exact = x.astype(np.float64)
+    for run in (sincos, jax.jit(sincos)):  # op by op and fused (where products may become FMAs)
+        sin, cos = run(x)
+        assert sin.dtype == cos.dtype == jnp.float32
+        np.testing.assert_allclose(sin, np.sin(exact), rtol=0, atol=1e-7)
+        np.testing.assert_allclose(cos, np.cos(exact), rtol=0, atol=1e-7)
+        assert np.all(np.abs(sin) <= 1) and np.all(np.abs(cos) <= 1)
+        tiny = np.abs(x) < 1e-3  # sin x ~ x: relative accuracy near zero too
+        np.testing.assert_allclose(sin[tiny], np.sin(exact[tiny]), rtol=2e-7)
+
+
+def test_sincos_nan_shapes_and_vmap():
+    sin, cos = sincos(jnp.array([np.nan, 0.5]))
+    assert np.isnan(sin[0]) and np.isnan(cos[0])
+    batch = jnp.linspace(-4, 4, 24).reshape(2, 3, 4)
+    s_vmap, c_vmap = jax.vmap(sincos)(batch)
+    s_all, c_all = sincos(batch)
+    np.testing.assert_array_equal(s_vmap, s_all)
+    np.testing.assert_array_equal(c_vmap, c_all)
+    assert sincos(1.0)[0].shape == ()
 
 
 # ---------------------------------------------------------------- tables and gathers
