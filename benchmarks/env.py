@@ -1,6 +1,7 @@
 """Environment throughput: lrxr's jitted scan of observe + teacher + step vs a Python agent loop.
 
-    python benchmarks/env.py [--batches 64,256,1024,4096,16384] [--steps 20] [--json PATH]
+    python benchmarks/env.py [--batches 64,256,1024,4096,16384] [--steps 20] [--rounds 3]
+                             [--consumer observation|sum] [--json PATH]
 
 All 90 real scans are stacked; each agent starts at a random viewpoint of a random scan with a
 random reachable goal, and follows the shortest-path teacher. Rows:
@@ -14,17 +15,26 @@ random reachable goal, and follows the shortest-path teacher. Rows:
   values per view / candidate), `angles x32` the 128-d tiled layout of common VLN code; each is
   compared with the Python loop doing the same.
 - `lrxr ... 2048-d features`: the same with 2048-d float16 panoramic features gathered per step
-  (the 36-view panorama and candidate views of a ResNet-sized table).
+  (the 36-view panorama and candidate views of a ResNet-sized table), with float32
+  observations (the default) and with float16 ones (`observe(..., dtype=jnp.float16)`), which
+  halve the bytes written per step.
 
-The rate is agent-steps per second (batch x steps / s); ratios are against the Python loop. For
-reference, the C++ Matterport3D simulator with rendering off does about 118,000 agent-steps/s
-on this machine (batch 100, move + state, no features).
+The rate is agent-steps per second (batch x steps / s). Every lrxr timing is interleaved with a
+timing of the Python loop (`--rounds` pairs, best of each), so a ratio compares two runs under the
+same machine load; the load average is printed and stored with each row. By default the scan
+carries the whole last `Observation` (`--consumer observation`), so every field of every step's
+observation is written to memory, as a policy receives it; `--consumer sum` reduces the features
+and panorama to a scalar instead (the earlier protocol), which lets XLA fold parts of the
+observation away (e.g. the 32 tiled angle copies into one sum). For reference, the C++
+Matterport3D simulator with rendering off does about 118,000 agent-steps/s on this machine
+(batch 100, move + state, no features).
 """
 
 from __future__ import annotations
 
 import argparse
 import functools
+import os
 import sys
 import time
 from pathlib import Path
@@ -32,9 +42,10 @@ from pathlib import Path
 sys.path.insert(0, str(Path(__file__).resolve().parent))
 
 import jax  # noqa: E402
+import jax.numpy as jnp  # noqa: E402
 import networkx as nx  # noqa: E402
 import numpy as np  # noqa: E402
-from _common import best_time, data_dir, print_table, write_json  # noqa: E402
+from _common import data_dir, print_table, write_json  # noqa: E402
 from flax import struct  # noqa: E402
 
 from lrxr import env  # noqa: E402
@@ -115,15 +126,33 @@ def python_loop(graphs, paths, starts: StartBatch, steps: int, angle_repeat: int
                     break
 
 
-@functools.partial(jax.jit, static_argnames=("steps", "angle_repeat"))
-def run_scan(graphs, features, state, *, steps: int, angle_repeat: int):
-    """`steps` of observe + teacher + step; the tables are arguments, never constants."""
-    def body(state, _):
-        obs = env.observe(graphs, features, state, teacher="shortest",
-                          angle_repeat=angle_repeat)
+@functools.partial(jax.jit, static_argnames=("steps", "angle_repeat", "dtype", "consumer"))
+def run_scan(graphs, features, state, *, steps: int, angle_repeat: int, dtype=None,
+             consumer: str = "observation"):
+    """`steps` of observe + teacher + step; the tables are arguments, never constants.
+
+    `consumer="observation"` carries the last observation out of the scan (each step's is
+    written to memory); `"sum"` reduces its features and panorama to one scalar per step.
+    """
+    observe = functools.partial(env.observe, graphs, features, teacher="shortest",
+                                angle_repeat=angle_repeat, dtype=dtype)
+
+    def body(carry, _):
+        state, last = carry
+        obs = observe(state)
         state = env.step(graphs, state, obs.teacher_action)
-        return state, obs.candidate_features.sum() + obs.panorama.sum()
-    return jax.lax.scan(body, state, None, length=steps)
+        if consumer == "sum":
+            return (state, last), obs.candidate_features.sum() + obs.panorama.sum()
+        return (state, obs), obs.teacher_action.sum()
+
+    last = observe(state) if consumer == "observation" else None
+    return jax.lax.scan(body, (state, last), None, length=steps)
+
+
+def _seconds(fn) -> float:
+    start = time.perf_counter()
+    fn()
+    return time.perf_counter() - start
 
 
 def main() -> None:
@@ -133,39 +162,42 @@ def main() -> None:
     parser.add_argument("--feature-batches", default="1024,4096")
     parser.add_argument("--steps", type=int, default=20)
     parser.add_argument("--python-agents", type=int, default=256)
+    parser.add_argument("--rounds", type=int, default=3,
+                        help="interleaved (python loop, lrxr) timing pairs per row")
+    parser.add_argument("--consumer", choices=("observation", "sum"), default="observation")
     parser.add_argument("--json", help="write the table here as a list of rows")
     args = parser.parse_args()
     host_graphs = load_graphs(data_dir() / "connectivity")
     graphs = jax.device_put(host_graphs)
-    rows = []
+    load_start = os.getloadavg()[0]
 
     paths = [dict(nx.all_pairs_dijkstra_path(to_networkx(host_graphs.graph(s))))
              for s in range(host_graphs.num_scans)]
     starts = random_starts(host_graphs, args.python_agents)
-    python_rate = {}
-    for repeat in (1, 32):
-        seconds = best_time(lambda r=repeat: python_loop(host_graphs, paths, starts, args.steps,
-                                                         r), repeats=2)
-        python_rate[repeat] = args.python_agents * args.steps / seconds
-        rows.append({"method": f"python loop (networkx), angles x{repeat}",
-                     "batch": args.python_agents, "steps_per_s": python_rate[repeat],
-                     "vs_python": 1.0,
-                     "vs_mattersim": python_rate[repeat] / MATTERSIM_STEPS_PER_SECOND,
-                     "compile_s": 0.0})
+    python_steps = args.python_agents * args.steps
+    python_best = {1: 0.0, 32: 0.0}  # best rate of every paired python timing, per layout
 
-    def measure(label, features, batch, repeat):
+    def python_seconds(repeat):
+        return _seconds(lambda: python_loop(host_graphs, paths, starts, args.steps, repeat))
+
+    lrxr_rows = []
+
+    def measure(label, features, batch, repeat, dtype=None):
         run = functools.partial(run_scan, graphs, features, steps=args.steps,
-                                angle_repeat=repeat)
+                                angle_repeat=repeat, dtype=dtype, consumer=args.consumer)
         state = env.reset(graphs, random_starts(host_graphs, batch, seed=batch),
                           max_steps=args.steps)
-        start = time.perf_counter()
-        jax.block_until_ready(run(state))
-        compile_s = time.perf_counter() - start
-        seconds = best_time(lambda: jax.block_until_ready(run(state)), repeats=3)
-        rate = batch * args.steps / seconds
-        rows.append({"method": label, "batch": batch, "steps_per_s": rate,
-                     "vs_python": rate / python_rate[repeat],
-                     "vs_mattersim": rate / MATTERSIM_STEPS_PER_SECOND, "compile_s": compile_s})
+        compile_s = _seconds(lambda: jax.block_until_ready(run(state)))
+        lrxr_s = python_s = float("inf")
+        for _ in range(args.rounds):
+            python_s = min(python_s, python_seconds(repeat))
+            lrxr_s = min(lrxr_s, _seconds(lambda: jax.block_until_ready(run(state))))
+        rate, python_rate = batch * args.steps / lrxr_s, python_steps / python_s
+        python_best[repeat] = max(python_best[repeat], python_rate)
+        lrxr_rows.append({"method": label, "batch": batch, "steps_per_s": rate,
+                          "vs_python": rate / python_rate, "python_steps_per_s": python_rate,
+                          "vs_mattersim": rate / MATTERSIM_STEPS_PER_SECOND,
+                          "compile_s": compile_s, "load_1min": os.getloadavg()[0]})
 
     for repeat in (1, 32):
         for batch in (int(b) for b in args.batches.split(",") if b):
@@ -179,10 +211,19 @@ def main() -> None:
         del table
         for batch in (int(b) for b in args.feature_batches.split(",") if b):
             measure("lrxr ... + 2048-d f16 features, angles x32", features, batch, 32)
+            measure("lrxr ... + 2048-d f16 features, angles x32, f16 obs", features, batch, 32,
+                    dtype=jnp.float16)
 
-    print(f"device: {jax.devices()[0].device_kind}, steps per episode: {args.steps}")
-    print_table(rows, ["method", "batch", "steps_per_s", "vs_python", "vs_mattersim",
-                       "compile_s"])
+    rows = [{"method": f"python loop (networkx), angles x{repeat}", "batch": args.python_agents,
+             "steps_per_s": rate, "vs_python": 1.0, "python_steps_per_s": rate,
+             "vs_mattersim": rate / MATTERSIM_STEPS_PER_SECOND, "compile_s": 0.0,
+             "load_1min": load_start}
+            for repeat, rate in python_best.items() if rate > 0] + lrxr_rows
+    print(f"device: {jax.devices()[0].device_kind}, steps per episode: {args.steps}, consumer: "
+          f"{args.consumer}, load average (1 min) {load_start:.2f} at start, "
+          f"{os.getloadavg()[0]:.2f} at end")
+    print_table(rows, ["method", "batch", "steps_per_s", "vs_python", "python_steps_per_s",
+                       "vs_mattersim", "compile_s", "load_1min"])
     write_json(args.json, rows)
 
 

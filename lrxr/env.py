@@ -278,13 +278,16 @@ def _interleave(*planes: jax.Array) -> jax.Array:
 
 
 def observe_episode(graphs, features, state: EnvState, *, angle_repeat: int = 32,
-                    teacher: TeacherKind = "path") -> Observation:
+                    teacher: TeacherKind = "path", dtype=None) -> Observation:
     """One episode's observation.
 
     Visual features are absolute-heading panoramas (R2R); a candidate's visual feature is the
     view facing it, and every feature row gets `angle_features` of its direction relative to the
-    current heading appended. `features=None` gives angle features alone (F = 0).
+    current heading appended. `features=None` gives angle features alone (F = 0). `dtype` is the
+    dtype of `candidate_features` and `panorama` (default float32); a 16-bit one halves the
+    memory a 2048-d observation takes, with the angle features rounded to it as well.
     """
+    dtype = jnp.dtype(jnp.float32 if dtype is None else dtype)
     s, node = state.scan_index, state.node
     max_degree = graphs.neighbors.shape[-1]
     neighbors = graphs.neighbors[s, node]
@@ -292,40 +295,44 @@ def observe_episode(graphs, features, state: EnvState, *, angle_repeat: int = 32
     absolute_heading = graphs.neighbor_heading[s, node]
     elevation = graphs.neighbor_elevation[s, node]
     relative_heading = jnp.where(move_mask, wrap_angle(absolute_heading - state.heading), 0.0)
-    elevation = jnp.where(move_mask, elevation, 0.0)
+    masked_elevation = jnp.where(move_mask, elevation, 0.0)
 
     sin_h, cos_h = features_lib.sincos(state.heading)
-    pano_angles = _panorama_angle_features(sin_h, cos_h, angle_repeat)
-    # The sines and cosines need no wrapping and no mask (masked rows are zeroed below).
+    pano_angles = _panorama_angle_features(sin_h, cos_h, angle_repeat).astype(dtype)
+    # The sines and cosines need no wrapping and no mask (masked rows are zeroed here); masking
+    # and the STOP row go on the 4 base values, so the tiled rows are written once.
     sin_r, cos_r = features_lib.sincos(absolute_heading - state.heading)
-    sin_e, cos_e = features_lib.sincos(graphs.neighbor_elevation[s, node])
-    cand_angles = features_lib.tile_angles(_interleave(sin_r, cos_r, sin_e, cos_e), angle_repeat)
+    sin_e, cos_e = features_lib.sincos(elevation)
+    cand_base = jnp.where(move_mask[:, None], _interleave(sin_r, cos_r, sin_e, cos_e), 0.0)
+    cand_base = jnp.concatenate([cand_base, jnp.zeros((1, 4), cand_base.dtype)])  # STOP row
+    cand_angles = features_lib.tile_angles(cand_base.astype(dtype), angle_repeat)
     if features is None:
         panorama = pano_angles
-        cand_visual = jnp.zeros((max_degree, 0), pano_angles.dtype)
+        candidate_features = cand_angles
     else:
-        visual = features_lib.gather_panorama(features, s, node).astype(jnp.float32)
+        visual = features_lib.gather_panorama(features, s, node).astype(dtype)  # [V, F]
         panorama = jnp.concatenate([visual, pano_angles], axis=-1)
-        views = features_lib.view_index(absolute_heading, elevation)
-        cand_visual = visual[views]
-    candidates = jnp.concatenate([cand_visual, cand_angles], axis=-1)
-    candidates = jnp.where(move_mask[:, None], candidates, 0.0)
-    stop_row = jnp.zeros((1, candidates.shape[-1]), candidates.dtype)
+        views = features_lib.view_index(absolute_heading, masked_elevation)
+        cand_visual = features_lib.gather_view(features, s, node, views).astype(dtype)  # [K, F]
+        cand_visual = jnp.where(move_mask[:, None], cand_visual, 0)
+        cand_visual = jnp.concatenate([cand_visual, jnp.zeros((1, visual.shape[-1]), dtype)])
+        candidate_features = jnp.concatenate([cand_visual, cand_angles], axis=-1)
     return Observation(
         candidate_nodes=jnp.concatenate([jnp.where(move_mask, neighbors, PAD),
                                          jnp.array([PAD], jnp.int32)]),
         candidate_mask=jnp.concatenate([move_mask, jnp.ones((1,), bool)]),
         candidate_heading=jnp.concatenate([relative_heading, jnp.zeros((1,))]),
-        candidate_elevation=jnp.concatenate([elevation, jnp.zeros((1,))]),
-        candidate_features=jnp.concatenate([candidates, stop_row], axis=0),
+        candidate_elevation=jnp.concatenate([masked_elevation, jnp.zeros((1,))]),
+        candidate_features=candidate_features,
         panorama=panorama,
         teacher_action=teacher_episode(graphs, state, kind=teacher),
     )
 
 
-@functools.partial(jax.jit, static_argnames=("angle_repeat", "teacher"))
+@functools.partial(jax.jit, static_argnames=("angle_repeat", "teacher", "dtype"))
 def observe(graphs, features, state: EnvState, *, angle_repeat: int = 32,
-            teacher: TeacherKind = "path") -> Observation:
+            teacher: TeacherKind = "path", dtype=None) -> Observation:
     """Batched `observe_episode` -> Observation [B]."""
-    core = functools.partial(observe_episode, angle_repeat=angle_repeat, teacher=teacher)
+    core = functools.partial(observe_episode, angle_repeat=angle_repeat, teacher=teacher,
+                             dtype=dtype)
     return jax.vmap(core, in_axes=(None, None, 0))(graphs, features, state)

@@ -113,6 +113,14 @@ def test_observation_candidates_and_features(world):
     assert int(obs.candidate_nodes[0, k]) == PAD
     no_visual = env.observe(graphs, None, state, angle_repeat=2)
     assert no_visual.candidate_features.shape == (1, k + 1, 8)
+    # A 16-bit observation is the float32 one rounded; every other field is unchanged.
+    half = env.observe(graphs, table, state, angle_repeat=2, dtype=jnp.float16)
+    assert half.candidate_features.dtype == half.panorama.dtype == jnp.float16
+    for name in ("candidate_features", "panorama"):
+        np.testing.assert_array_equal(getattr(half, name),
+                                      np.asarray(getattr(obs, name)).astype(np.float16))
+    for name in ("candidate_nodes", "candidate_mask", "candidate_heading", "teacher_action"):
+        np.testing.assert_array_equal(getattr(half, name), getattr(obs, name))
 
 
 def test_path_teacher_follows_the_reference_and_recovers(world):
