@@ -19,14 +19,15 @@ random reachable goal, and follows the shortest-path teacher. Rows:
   observations (the default) and with float16 ones (`observe(..., dtype=jnp.float16)`), which
   halve the bytes written per step.
 
-The rate is agent-steps per second (batch x steps / s). Every lrxr timing is interleaved with a
-timing of the Python loop (`--rounds` pairs, best of each), so a ratio compares two runs under the
-same machine load; the load average is printed and stored with each row. By default the scan
-carries the whole last `Observation` (`--consumer observation`), so every field of every step's
-observation is written to memory, as a policy receives it; `--consumer sum` reduces the features
-and panorama to a scalar instead (the earlier protocol), which lets XLA fold parts of the
-observation away (e.g. the 32 tiled angle copies into one sum). For reference, the C++
-Matterport3D simulator with rendering off does about 118,000 agent-steps/s on this machine
+The rate is agent-steps per second (batch x steps / s). The lrxr timings of a row are interleaved
+with timings of the Python loop (`--rounds` rounds of two back-to-back calls of each, best of
+each), so a ratio compares two runs under the same machine load, both with warm caches; the load
+average is printed and stored with each row. By default the scan carries the whole last
+`Observation` (`--consumer observation`), so every field of every step's observation is written
+to memory, as a policy receives it; `--consumer sum` reduces the features and panorama to a
+scalar instead (the earlier protocol), which lets XLA fold parts of the observation away (e.g.
+the 32 tiled angle copies into one sum). For reference, the C++ Matterport3D simulator with
+rendering off does about 118,000 agent-steps/s on this machine
 (batch 100, move + state, no features).
 """
 
@@ -189,9 +190,10 @@ def main() -> None:
                           max_steps=args.steps)
         compile_s = _seconds(lambda: jax.block_until_ready(run(state)))
         lrxr_s = python_s = float("inf")
-        for _ in range(args.rounds):
-            python_s = min(python_s, python_seconds(repeat))
-            lrxr_s = min(lrxr_s, _seconds(lambda: jax.block_until_ready(run(state))))
+        for _ in range(args.rounds):  # two back-to-back calls of each, so both run with warm caches
+            python_s = min(python_s, python_seconds(repeat), python_seconds(repeat))
+            for _ in range(2):
+                lrxr_s = min(lrxr_s, _seconds(lambda: jax.block_until_ready(run(state))))
         rate, python_rate = batch * args.steps / lrxr_s, python_steps / python_s
         python_best[repeat] = max(python_best[repeat], python_rate)
         lrxr_rows.append({"method": label, "batch": batch, "steps_per_s": rate,
