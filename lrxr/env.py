@@ -224,8 +224,7 @@ def teacher_episode(graphs, state: EnvState, *, kind: TeacherKind = "path") -> j
         at_end = (state.progress >= last) & on_path
     else:
         raise ValueError(f"teacher kind must be 'path' or 'shortest', got {kind!r}")
-    hop = graphs.next_hop[s, node, target]
-    slot = _slot_of(graphs, s, node, hop)
+    slot = graphs.next_slot[s, node, target].astype(jnp.int32)  # -1: no hop (here or none)
     return jnp.where(at_end | state.done | (slot < 0), stop, slot).astype(jnp.int32)
 
 

@@ -45,6 +45,7 @@ class NavGraph:
     neighbor_distance: np.ndarray  # [N, K] float32, Euclidean edge length
     distances: np.ndarray  # [N, N] float32, geodesic; inf where unreachable
     next_hop: np.ndarray  # [N, N] int32, first node after i on a shortest i->j path; i if i == j
+    next_slot: np.ndarray  # [N, N] int8, neighbour slot of next_hop[i, j]; -1 if i == j or none
     node_mask: np.ndarray  # [N] bool, True for real viewpoints
     scan: str = struct.field(pytree_node=False, default="")
     viewpoint_ids: tuple[str, ...] = struct.field(pytree_node=False, default=())
@@ -174,10 +175,25 @@ def graph_from_records(records: Sequence[dict], scan: str = "", source: str = ""
         neighbor_distance=neighbor_distance,
         distances=distances,
         next_hop=next_hop,
+        next_slot=next_slots(neighbors, next_hop),
         node_mask=np.ones(n, bool),
         scan=scan,
         viewpoint_ids=ids,
     )
+
+
+def next_slots(neighbors: np.ndarray, next_hop: np.ndarray) -> np.ndarray:
+    """`[N, N]` int8: the slot `k` with `neighbors[i, k] == next_hop[i, j]`, or -1 when `i == j`
+    or `j` is unreachable. A teacher then needs one byte per lookup instead of a 4-byte node
+    lookup followed by a search of the neighbour row."""
+    n, k = neighbors.shape
+    if k > np.iinfo(np.int8).max:
+        raise GraphError(f"{k} neighbours per viewpoint do not fit the int8 next_slot table")
+    slot_of = np.full((n, n + 1), -1, np.int8)  # column n: PAD hops
+    rows, slots = np.nonzero(neighbors >= 0)
+    slot_of[rows, neighbors[rows, slots]] = slots
+    hop = np.where(next_hop >= 0, next_hop, n)
+    return np.take_along_axis(slot_of, hop, axis=1)
 
 
 def load_graph(path: str | os.PathLike) -> NavGraph:
@@ -203,6 +219,7 @@ class GraphSet:
     neighbor_distance: np.ndarray  # [S, N, K] float32
     distances: np.ndarray  # [S, N, N] float32, inf where unreachable
     next_hop: np.ndarray  # [S, N, N] int32
+    next_slot: np.ndarray  # [S, N, N] int8, -1 where next_hop names no neighbour
     node_mask: np.ndarray  # [S, N] bool
     node_count: np.ndarray  # [S] int32
     scans: tuple[str, ...] = struct.field(pytree_node=False, default=())
@@ -255,6 +272,7 @@ class GraphSet:
             neighbor_distance=np.asarray(self.neighbor_distance[s, :n, :k]),
             distances=np.asarray(self.distances[s, :n, :n]),
             next_hop=np.asarray(self.next_hop[s, :n, :n]),
+            next_slot=np.asarray(self.next_slot[s, :n, :n]),
             node_mask=np.asarray(self.node_mask[s, :n]),
             scan=self.scans[s],
             viewpoint_ids=self.viewpoint_ids[s],
@@ -282,6 +300,7 @@ def stack_graphs(graphs: Iterable[NavGraph]) -> GraphSet:
         neighbor_distance=padded((n, k), np.float32, 0.0),
         distances=padded((n, n), np.float32, UNREACHABLE),
         next_hop=padded((n, n), np.int32, PAD),
+        next_slot=padded((n, n), np.int8, -1),
         node_mask=padded((n,), bool, False),
     )
     for i, g in enumerate(graphs):
@@ -294,6 +313,7 @@ def stack_graphs(graphs: Iterable[NavGraph]) -> GraphSet:
         out["neighbor_distance"][i, :m, :d] = g.neighbor_distance
         out["distances"][i, :m, :m] = g.distances
         out["next_hop"][i, :m, :m] = g.next_hop
+        out["next_slot"][i, :m, :m] = g.next_slot
         out["node_mask"][i, :m] = g.node_mask
     diagonal = np.arange(n)
     out["distances"][:, diagonal, diagonal] = 0.0

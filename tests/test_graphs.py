@@ -122,6 +122,18 @@ def test_real_next_hops_walk_shortest_paths(real_graphs):
                                atol=1e-4)
 
 
+def test_next_slot_names_the_next_hop_in_every_scan(real_graphs):
+    """`next_slot[s, i, j]` is the neighbour slot of `next_hop[s, i, j]` (one byte), and -1
+    exactly where the hop is no neighbour: on the goal itself, unreachable or padded nodes."""
+    hop, slot = real_graphs.next_hop, real_graphs.next_slot.astype(np.int64)
+    assert real_graphs.next_slot.dtype == np.int8
+    s, i, j = np.nonzero(slot >= 0)
+    np.testing.assert_array_equal(real_graphs.neighbors[s, i, slot[s, i, j]], hop[s, i, j])
+    s, i, j = np.nonzero(slot < 0)
+    assert ((hop[s, i, j] == PAD) | (i == j)).all()
+    assert (slot[:, np.arange(slot.shape[1]), np.arange(slot.shape[1])] == -1).all()
+
+
 def test_real_edge_headings_match_positions(real_graphs):
     g = real_graphs.graph(3)
     for i in range(g.num_nodes):
