@@ -43,20 +43,61 @@ def available() -> bool:
     return numba is not None
 
 
-def _episode(table, q, n, r, m, w, weighted, prev, cur):
-    """DTW of one episode: ``table`` ``[N, N]``, paths ``q[:n]``, ``r[:m]``, weights ``w``;
-    ``prev`` / ``cur`` are two ``[m + 1]`` row buffers."""
+def _episode(table, q, n, r, m, w, weighted, cols, weights, prev, cur):
+    """DTW of one episode: ``table`` ``[N, N]``, paths ``q[:n]``, ``r[:m]``, weights ``w``.
+
+    ``cols`` / ``weights`` (``[L_r]``) and ``prev`` / ``cur`` (``[L_r + 1]``) are scratch.
+    Lengths are clamped into ``[1, L]`` and node ids into ``[0, N)`` (memory safety for
+    unchecked traced input). Rows are computed two at a time, the second one column behind
+    the first (a two-cell anti-diagonal per inner step), so the two ``left`` dependency chains
+    interleave; every cell still evaluates ``cost + min(D[i-1, j], D[i, j-1], D[i-1, j-1])``
+    with the same float32 operations as the XLA kernel.
+    """
     inf = np.float32(np.inf)
+    last = table.shape[0] - 1
+    n = min(max(n, 1), q.shape[0])
+    m = min(max(m, 1), r.shape[0])
+    for j in range(m):
+        cols[j] = min(max(r[j], 0), last)
+        weights[j] = w[j] if weighted else 1
     prev[0] = 0
     for j in range(1, m + 1):
         prev[j] = inf
-    for i in range(n):
-        row = table[q[i]]
-        cur[0] = inf
+    i = 0
+    while i + 1 < n:  # rows i and i + 1 into cur and (in place) prev
+        upper = table[min(max(q[i], 0), last)]
+        lower = table[min(max(q[i + 1], 0), last)]
+        cost = upper[cols[0]] * weights[0] if weighted else upper[cols[0]]
+        left_u = cost + min(prev[1], prev[0])  # D[i, 0]
+        cur[1] = left_u
+        diag_u = prev[1]
+        left_l = inf  # D[i + 1, j - 1]
+        diag_l = inf  # D[i, j - 2]
+        for j in range(1, m):
+            up_u = prev[j + 1]
+            cost = upper[cols[j]] * weights[j] if weighted else upper[cols[j]]
+            value_u = cost + min(left_u, min(up_u, diag_u))  # D[i, j]
+            cost = lower[cols[j - 1]] * weights[j - 1] if weighted else lower[cols[j - 1]]
+            value_l = cost + min(left_l, min(left_u, diag_l))  # D[i + 1, j - 1]
+            cur[j + 1] = value_u
+            prev[j] = value_l  # prev[j] was read (as diag_u) an iteration ago
+            diag_u, left_u = up_u, value_u
+            diag_l, left_l = cur[j], value_l
+        cost = lower[cols[m - 1]] * weights[m - 1] if weighted else lower[cols[m - 1]]
+        prev[m] = cost + min(left_l, min(left_u, diag_l))  # D[i + 1, m - 1]
+        prev[0] = inf
+        i += 2
+    if i < n:  # the last row alone
+        upper = table[min(max(q[i], 0), last)]
+        left = inf
+        diag = prev[0]
         for j in range(m):
-            cost = row[r[j]] * w[j] if weighted else row[r[j]]
-            cur[j + 1] = cost + min(min(prev[j + 1], cur[j]), prev[j])
-        prev, cur = cur, prev
+            up = prev[j + 1]
+            cost = upper[cols[j]] * weights[j] if weighted else upper[cols[j]]
+            left = cost + min(left, min(up, diag))
+            cur[j + 1] = left
+            diag = up
+        return cur[m]
     return prev[m]
 
 
@@ -64,11 +105,15 @@ def _batch(tables, per_episode, q, n, r, m, w, weighted, out):
     """Fills ``out[b]`` with the DTW of episode ``b``, episodes spread over the threads."""
     batch, width = r.shape
     for b in _prange(batch):
+        cols = np.empty(width, np.int32)
+        weights = np.empty(width, tables.dtype)
         prev = np.empty(width + 1, tables.dtype)
         cur = np.empty(width + 1, tables.dtype)
         table = tables[b] if per_episode else tables[0]
-        weights = w[b] if weighted else w[0]
-        out[b] = _compiled_episode(table, q[b], n[b], r[b], m[b], weights, weighted, prev, cur)
+        row_weights = w[b] if weighted else w[0]
+        out[b] = _compiled_episode(
+            table, q[b], n[b], r[b], m[b], row_weights, weighted, cols, weights, prev, cur
+        )
 
 
 if numba is not None:
@@ -105,12 +150,9 @@ def weighted_dtw(distances, prediction, prediction_length, reference, reference_
     per_episode = tables.ndim == 3
     if not per_episode:
         tables = tables[None]
-    num_nodes = tables.shape[-1]
-    prediction = np.clip(np.asarray(prediction), 0, num_nodes - 1).astype(np.int32)
-    reference = np.clip(np.asarray(reference), 0, num_nodes - 1).astype(np.int32)
+    prediction, reference = np.asarray(prediction), np.asarray(reference)
+    n, m = np.asarray(prediction_length), np.asarray(reference_length)
     batch = prediction.shape[0]
-    n = np.clip(np.asarray(prediction_length), 1, prediction.shape[1]).astype(np.int32)
-    m = np.clip(np.asarray(reference_length), 1, reference.shape[1]).astype(np.int32)
     weighted = weight is not None
     w = np.asarray(weight, tables.dtype) if weighted else np.ones((1, 1), tables.dtype)
     out = np.empty(batch, tables.dtype)
