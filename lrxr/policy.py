@@ -17,7 +17,9 @@ RCM-style (Wang et al., CVPR 2019) encoder-decoder with co-grounding attention (
   ``l_{t,k} = g(u_k) . W_a [x~_t; h_t]`` over the candidates ``u_k``, where STOP's ``u_K`` is a
   learned feature vector. Masked candidates get ``-inf``. ``PolicyConfig.project_panorama`` and
   ``project_candidates`` (both True here) switch either attention to the cheaper EnvDrop form
-  that dots a query projected to ``F + A`` with the raw features, skipping ``g``.
+  that dots a query projected to ``F + A`` with the raw features, skipping ``g``, and
+  ``PolicyConfig.action_embedding = E`` (0 here) feeds the LSTM EnvDrop's previous-action input
+  instead of ``a_{t-1}``: ``tanh(W_e a^angle_{t-1})``, an ``E``-d embedding of its angle channels.
 
 Departures from the PyTorch original: ``g`` normalises with LayerNorm where BabyWalk uses
 BatchNorm1d (the policy is an unbatched pure function that callers ``vmap``, so it has no batch
@@ -26,9 +28,10 @@ the visual attention looks at the 36-view panorama (BabyWalk's co-grounding deco
 navigable candidates only).
 
 Dropout (``PolicyConfig.dropout``, 0.5 as in BabyWalk / EnvDrop) acts in train mode on the word
-embeddings, on the context, inside ``g`` and on ``h_t`` before the action scorer (the recurrent
-carry keeps the undropped ``h_t``); ``feature_dropout`` (0 here, 0.3 in EnvDrop) drops channels of
-the raw visual features, never the trailing angle features.
+embeddings, on the context, inside ``g``, on the previous-action embedding (if any) and on
+``h_t`` before the action scorer (the recurrent carry keeps the undropped ``h_t``);
+``feature_dropout`` (0 here, 0.3 in EnvDrop) drops channels of the raw visual features, never the
+trailing angle features, with masks from a keyed integer hash (:func:`byte_dropout`).
 
 Functional interface (``docs/architecture.md``, evaluation and training use it): build with
 ``graphdef, params = init_policy(key, config)`` (``nnx.split`` once) and
@@ -42,8 +45,9 @@ explicit ``params`` inside the caller's ``jit`` / ``vmap`` / ``lax.scan``. All a
   the returned state holds the new LSTM carry. In eval mode the key is unused (may be None).
 * ``policy.update(params, state, observation, action [] int32) -> state`` records the action the
   caller chose (greedy, sampled or teacher) from the logits of *that same* observation: it sets
-  ``state.previous_feature`` to that candidate's feature (the learned STOP feature for slot K),
-  which the next ``act`` feeds to the LSTM. A rollout step is therefore::
+  ``state.previous_feature`` to that candidate's feature (the learned STOP feature for slot K;
+  only its angle channels with ``action_embedding``), which the next ``act`` feeds to the LSTM.
+  A rollout step is therefore::
 
       state, logits = policy.act(params, state, obs, key_act)
       action = choose(logits)
@@ -78,6 +82,7 @@ __all__ = [
     "init_policy",
     "make_policy",
     "byte_dropout",
+    "hash_bits",
     "masked_softmax",
     "positional_encoding",
 ]
@@ -112,6 +117,12 @@ class PolicyConfig:
             ``W_a`` projecting the query to ``F + A`` and the raw candidate features ``u_k``
             (STOP's learned feature lives in that raw space), so ``g`` never sees the
             candidates. With both ``project_*`` flags False the model has no ``g`` at all.
+        action_embedding: what the LSTM reads of the previous action. 0 (BabyWalk): its whole
+            ``F + A`` feature ``a_{t-1}``. ``E > 0`` (R2R-EnvDrop's ``AttnDecoderLSTM``, E = 64):
+            ``tanh(W_e a^angle_{t-1})`` ``[E]`` of its ``A`` angle channels only, dropped out
+            like the other hidden activations. This shrinks the LSTM input from
+            ``H + 2 (F + A)`` to ``H + F + A + E`` (the largest matrix of a step at the
+            default sizes).
         dtype: compute dtype name (``"float32"``, ``"bfloat16"``); parameters stay float32 and
             logits are float32.
     """
@@ -127,6 +138,7 @@ class PolicyConfig:
     freeze_embeddings: bool = False
     project_panorama: bool = True
     project_candidates: bool = True
+    action_embedding: int = 0
     dtype: str = "float32"
 
     def __post_init__(self):
@@ -134,12 +146,18 @@ class PolicyConfig:
             value = getattr(self, name)
             if not isinstance(value, int) or value <= 0:
                 raise ValueError(f"PolicyConfig.{name} must be a positive int, got {value!r}")
+        if not isinstance(self.action_embedding, int) or self.action_embedding < 0:
+            raise ValueError(f"PolicyConfig.action_embedding must be an int >= 0, got "
+                             f"{self.action_embedding!r}")
         if self.hidden % 2:
             raise ValueError(f"PolicyConfig.hidden must be even (two encoder directions), "
                              f"got {self.hidden}")
         if not 0 <= self.angle_size < self.feature_size:
             raise ValueError(f"PolicyConfig.angle_size must be in [0, feature_size), got "
                              f"{self.angle_size} with feature_size {self.feature_size}")
+        if self.action_embedding and not self.angle_size:
+            raise ValueError("PolicyConfig.action_embedding embeds the angle channels, so it "
+                             "needs angle_size > 0")
         for name in ("dropout", "feature_dropout"):
             rate = getattr(self, name)
             if not 0.0 <= rate < 1.0:
@@ -164,6 +182,11 @@ class PolicyConfig:
     def compute_dtype(self) -> jnp.dtype:
         return jnp.dtype(self.dtype)
 
+    @property
+    def previous_action_size(self) -> int:
+        """Size ``P`` of ``PolicyState.previous_feature``: ``F + A``, or ``A`` when embedded."""
+        return self.angle_size if self.action_embedding else self.feature_size
+
 
 @struct.dataclass
 class PolicyState:
@@ -173,7 +196,8 @@ class PolicyState:
     context_mask: jax.Array      # [T] bool, True at the instruction's tokens
     hidden: jax.Array            # [H] LSTM h_{t-1}
     cell: jax.Array              # [H] LSTM c_{t-1}
-    previous_feature: jax.Array  # [F + A] feature of the last committed action, zeros at first
+    previous_feature: jax.Array  # [P] feature of the last committed action (its A angle
+    #                              channels with action_embedding), zeros at first
 
 
 class StepOutput(NamedTuple):
@@ -220,20 +244,41 @@ def _attend(query: jax.Array, keys: jax.Array, values: jax.Array,
     return weights @ values, weights
 
 
-def byte_dropout(key: jax.Array, x: jax.Array, rate: float) -> jax.Array:
-    """Inverted dropout whose keep mask is read from random bytes.
+def _mix32(x: jax.Array) -> jax.Array:
+    """``lowbias32`` (C. Wellons' hash prospector): a uint32 bijection with full avalanche."""
+    x = x ^ (x >> 16)
+    x = x * jnp.uint32(0x7FEB352D)
+    x = x ^ (x >> 15)
+    x = x * jnp.uint32(0x846CA68B)
+    return x ^ (x >> 16)
 
-    One 32-bit random word decides four elements, so the rate is quantised to a multiple of
-    1/256 (0.3 becomes 77/256 = 0.3008, and the kept values are scaled by the exact
-    `256 / (256 - 77)`). On CPU, drawing a Bernoulli per element was a third of an IL update at
-    EnvDrop's sizes (6.5 M draws per step); this is several times cheaper.
+
+def hash_bits(key: jax.Array, shape: tuple[int, ...]) -> jax.Array:
+    """Pseudo-random uint32 words of ``shape``: a keyed hash of each element's flat index.
+
+    The key's first and last data words ``k_0, k_1`` (``jax.random.key_data``; the keys a
+    caller passes are fresh ``split`` outputs, so uniformly random) key two rounds of
+    :func:`_mix32` over the index, ``mix(mix(i ^ k_0) + k_1)``: a counter-based generator like
+    ``jax.random.bits`` itself (a pure function of the key, under ``vmap`` and ``jit``), with a
+    fifth of threefry's arithmetic and fused into its consumer. On CPU, threefry was the largest
+    non-matmul cost of an IL update at EnvDrop's sizes (6.5 M dropout draws a step).
+    """
+    data = jax.random.key_data(key).reshape(-1).astype(jnp.uint32)
+    index = jnp.arange(math.prod(shape), dtype=jnp.uint32).reshape(shape)
+    return _mix32(_mix32(index ^ data[0]) + data[-1])
+
+
+def byte_dropout(key: jax.Array, x: jax.Array, rate: float) -> jax.Array:
+    """Inverted dropout whose keep mask compares one random byte per element with the rate.
+
+    The byte is the top one of the element's :func:`hash_bits` word, so the rate is quantised
+    to a multiple of 1/256 (0.3 becomes 77/256 = 0.3008, and the kept values are scaled by the
+    exact ``256 / (256 - 77)``).
     """
     threshold = round(rate * 256)
     if threshold == 0:
         return x
-    words = jax.random.bits(key, (-(-x.size // 4),), jnp.uint32)
-    random_bytes = jax.lax.bitcast_convert_type(words, jnp.uint8).reshape(-1)[: x.size]
-    keep = random_bytes.reshape(x.shape) >= threshold
+    keep = (hash_bits(key, x.shape) >> 24) >= threshold
     return jnp.where(keep, x * (256 / (256 - threshold)), 0).astype(x.dtype)
 
 
@@ -242,9 +287,30 @@ def _drop_visual(dropout: nnx.Dropout, features: jax.Array, angle_size: int, *,
     """Feature dropout on the visual channels ``[..., :F]`` only (EnvDrop), angles untouched."""
     if deterministic or dropout.rate == 0.0:
         return features
+    visual, angles = _split_visual(dropout, features, angle_size, deterministic=deterministic,
+                                   key=key)
+    return jnp.concatenate([visual, angles], axis=-1)
+
+
+def _split_visual(dropout: nnx.Dropout, features: jax.Array, angle_size: int, *,
+                  deterministic: bool, key: jax.Array | None) -> tuple[jax.Array, jax.Array]:
+    """``(visual [..., F] with feature dropout, angles [..., A])``, never concatenated back."""
     split = features.shape[-1] - angle_size
-    visual = byte_dropout(key, features[..., :split], dropout.rate)
-    return jnp.concatenate([visual, features[..., split:]], axis=-1)
+    visual, angles = features[..., :split], features[..., split:]
+    if not deterministic and dropout.rate > 0.0:
+        visual = byte_dropout(key, visual, dropout.rate)
+    return visual, angles
+
+
+def _raw_scores(query: jax.Array, visual: jax.Array, angles: jax.Array) -> jax.Array:
+    """``[visual, angles] @ query`` for ``query [F + A]``, one dot per channel group.
+
+    The EnvDrop-style attention and action scoring read the raw features through this, so the
+    dropped-out ``[N, F + A]`` features are never materialised as one array (a copy of a
+    ``[B, 36, F + A]`` float32 tensor per step, kept again for the backward pass).
+    """
+    split = visual.shape[-1]
+    return visual @ query[:split] + angles @ query[split:]
 
 
 # ----------------------------------------------------------------------------------------------
@@ -343,7 +409,12 @@ class CoGroundingDecoder(nnx.Module):
         self.visual_query = nnx.Linear(hidden, visual_keys, dtype=dtype, rngs=rngs)
         uses_g = config.project_panorama or config.project_candidates
         self.visual_mlp = VisualMLP(config, rngs=rngs) if uses_g else None
-        self.cell = nnx.OptimizedLSTMCell(hidden + 2 * features, hidden, dtype=dtype, rngs=rngs)
+        previous = config.action_embedding or features
+        self.action_embedding = (
+            nnx.Linear(config.angle_size, config.action_embedding, dtype=dtype, rngs=rngs)
+            if config.action_embedding else None)
+        self.cell = nnx.OptimizedLSTMCell(hidden + features + previous, hidden, dtype=dtype,
+                                          rngs=rngs)
         action_keys = config.visual_hidden if config.project_candidates else features
         self.action_query = nnx.Linear(2 * hidden, action_keys, dtype=dtype, rngs=rngs)
         self.stop_feature = nnx.Param(jax.random.normal(rngs.params(), (features,)))
@@ -370,6 +441,9 @@ class CoGroundingDecoder(nnx.Module):
         if observation.candidate_mask.shape != candidates.shape[:1]:
             raise ValueError(f"candidate_mask must be [{candidates.shape[0]}], got "
                              f"{observation.candidate_mask.shape}")
+        key_action = None
+        if not deterministic and config.action_embedding:
+            key, key_action = jax.random.split(key)
         keys = (None,) * 5 if deterministic else jax.random.split(key, 5)
         key_panorama, key_candidates, key_g_panorama, key_g_candidates, key_hidden = keys
 
@@ -380,28 +454,49 @@ class CoGroundingDecoder(nnx.Module):
         text, text_weights = _attend(self.text_query(h_tm1), text_keys, context,
                                      state.context_mask)
 
-        panorama = _drop_visual(self.feature_dropout, panorama.astype(dtype), config.angle_size,
-                                deterministic=deterministic, key=key_panorama)
+        visual_query = self.visual_query(h_tm1)
         if config.project_panorama:
+            panorama = _drop_visual(self.feature_dropout, panorama.astype(dtype),
+                                    config.angle_size, deterministic=deterministic,
+                                    key=key_panorama)
             panorama_keys = self.visual_mlp(panorama, deterministic=deterministic,
                                             key=key_g_panorama)                   # [V, D_v]
-        else:
-            panorama_keys = panorama                                              # [V, F + A]
-        vision, visual_weights = _attend(self.visual_query(h_tm1), panorama_keys, panorama, None)
+            vision, visual_weights = _attend(visual_query, panorama_keys, panorama, None)
+        else:  # keys are the raw [V, F + A] views
+            visual, angles = _split_visual(self.feature_dropout, panorama.astype(dtype),
+                                           config.angle_size, deterministic=deterministic,
+                                           key=key_panorama)
+            visual_weights = masked_softmax(_raw_scores(visual_query, visual, angles), None)
+            vision = jnp.concatenate([visual_weights @ visual, visual_weights @ angles])
 
-        lstm_input = jnp.concatenate([text, vision, state.previous_feature.astype(dtype)])
+        previous = state.previous_feature.astype(dtype)
+        if self.action_embedding is not None:
+            previous = jnp.tanh(self.action_embedding(previous))                  # [E]
+            previous = self.hidden_dropout(previous, deterministic=deterministic,
+                                           rngs=key_action)
+        lstm_input = jnp.concatenate([text, vision, previous])
         (c_t, h_t), _ = self.cell((c_tm1, h_tm1), lstm_input)
 
         h_t_dropped = self.hidden_dropout(h_t, deterministic=deterministic, rngs=key_hidden)
         selector = self.action_query(jnp.concatenate([text, h_t_dropped]))   # [D_v] or [F + A]
-        table = _drop_visual(self.feature_dropout, self.candidate_table(candidates),
-                             config.angle_size, deterministic=deterministic, key=key_candidates)
         if config.project_candidates:
+            table = _drop_visual(self.feature_dropout, self.candidate_table(candidates),
+                                 config.angle_size, deterministic=deterministic,
+                                 key=key_candidates)
             candidate_keys = self.visual_mlp(table, deterministic=deterministic,
                                              key=key_g_candidates)                # [K + 1, D_v]
-        else:
-            candidate_keys = table                                                # [K + 1, F + A]
-        scores = (candidate_keys @ selector).astype(jnp.float32)
+            scores = candidate_keys @ selector
+        else:  # keys are the raw [K + 1, F + A] candidates; STOP's row apart, so the gradient
+            # into the learned STOP feature is one [F + A] row, not a [K + 1, F + A] table.
+            key_stop = None if deterministic else jax.random.fold_in(key_candidates, 1)
+            moves = _split_visual(self.feature_dropout, candidates[:-1].astype(dtype),
+                                  config.angle_size, deterministic=deterministic,
+                                  key=key_candidates)
+            stop = _split_visual(self.feature_dropout, self.stop_feature[...].astype(dtype),
+                                 config.angle_size, deterministic=deterministic, key=key_stop)
+            scores = jnp.concatenate([_raw_scores(selector, *moves),
+                                      _raw_scores(selector, *stop)[None]])
+        scores = scores.astype(jnp.float32)
         valid = observation.candidate_mask.astype(bool).at[-1].set(True)  # STOP is always valid
         logits = jnp.where(valid, scores, -jnp.inf)
         return StepOutput(hidden=h_t.astype(jnp.float32), cell=c_t.astype(jnp.float32),
@@ -424,16 +519,21 @@ class Follower(nnx.Module):
                                                      key=key)
         return PolicyState(context=context.astype(jnp.float32), context_mask=mask,
                            hidden=hidden.astype(jnp.float32), cell=cell.astype(jnp.float32),
-                           previous_feature=jnp.zeros((self.config.feature_size,), jnp.float32))
+                           previous_feature=jnp.zeros((self.config.previous_action_size,),
+                                                      jnp.float32))
 
     def step(self, state: PolicyState, observation, *, deterministic: bool,
              key: jax.Array | None = None) -> StepOutput:
         return self.decoder(state, observation, deterministic=deterministic, key=key)
 
     def commit(self, state: PolicyState, observation, action: jax.Array) -> PolicyState:
-        """Records the chosen ``action`` slot: its candidate feature becomes ``a_{t-1}``."""
+        """Records the chosen ``action`` slot: its candidate feature becomes ``a_{t-1}``.
+
+        With ``action_embedding`` only its ``A`` angle channels are kept (all the LSTM reads).
+        """
         table = self.decoder.candidate_table(observation.candidate_features)
-        return state.replace(previous_feature=table[action].astype(jnp.float32))
+        chosen = table[action, -self.config.previous_action_size:]
+        return state.replace(previous_feature=chosen.astype(jnp.float32))
 
 
 # ----------------------------------------------------------------------------------------------

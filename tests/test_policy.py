@@ -18,7 +18,9 @@ from lrxr.policy import (
     Follower,
     PolicyConfig,
     PolicyState,
+    byte_dropout,
     count_parameters,
+    hash_bits,
     init_policy,
     make_policy,
     masked_softmax,
@@ -80,6 +82,7 @@ def train_policy(split_model):
 @pytest.mark.parametrize("overrides", [
     dict(hidden=33), dict(dropout=1.0), dict(feature_dropout=-0.1), dict(angle_size=24),
     dict(vocab_size=0), dict(dtype="int32"), dict(dtype="nonsense"), dict(word_dim=2.5),
+    dict(action_embedding=-1), dict(action_embedding=2.0), dict(action_embedding=4, angle_size=0),
 ])
 def test_config_rejects_bad_values(overrides):
     with pytest.raises(ValueError):
@@ -132,9 +135,13 @@ def expected_parameter_count(config: PolicyConfig) -> int:
     visual_keys = visual if config.project_panorama else feature
     action_keys = visual if config.project_candidates else feature
     uses_g = config.project_panorama or config.project_candidates
+    embedding = config.action_embedding
+    previous = embedding or feature
     decoder = (linear(hidden, hidden) + linear(hidden, visual_keys)
                + uses_g * (2 * feature + linear(feature, visual) + 2 * visual)          # g
-               + lstm(hidden + 2 * feature, hidden) + linear(2 * hidden, action_keys) + feature)
+               + bool(embedding) * linear(config.angle_size, embedding)
+               + lstm(hidden + feature + previous, hidden) + linear(2 * hidden, action_keys)
+               + feature)
     return encoder + decoder
 
 
@@ -280,7 +287,10 @@ def reference_step(params, state, observation, config=CONFIG):
     panorama = np.asarray(observation.panorama, np.float64)
     panorama_keys = g(panorama) if config.project_panorama else panorama
     vision = softmax(panorama_keys @ linear(d["visual_query"], h), True) @ panorama
-    x = np.concatenate([text, vision, np.asarray(state.previous_feature, np.float64)])
+    previous = np.asarray(state.previous_feature, np.float64)
+    if config.action_embedding:
+        previous = np.tanh(linear(d["action_embedding"], previous))
+    x = np.concatenate([text, vision, previous])
     gates = x @ d["cell"]["dense_i"]["kernel"] + linear(d["cell"]["dense_h"], h)
     i, f, gg, o = np.split(gates, 4)
     c_t = sigmoid(f) * c + sigmoid(i) * np.tanh(gg)
@@ -351,6 +361,79 @@ def test_envdrop_style_scoring_without_g():
     for path, leaf in jax.tree_util.tree_leaves_with_path(grads):
         assert bool(jnp.all(jnp.isfinite(leaf))), jax.tree_util.keystr(path)
         assert float(jnp.abs(leaf).sum()) > 0, jax.tree_util.keystr(path)
+
+
+def test_envdrop_previous_action_embedding():
+    """action_embedding = E: the LSTM reads tanh(W a) of the previous action's angle channels
+    (R2R-EnvDrop), the state keeps only those channels, and the step matches the reference in
+    eval mode; in train mode the embedding is dropped out and every parameter gets a gradient."""
+    config = dataclasses.replace(CONFIG, project_panorama=False, project_candidates=False,
+                                 feature_dropout=0.3, action_embedding=8)
+    graphdef = nnx.split(nnx.eval_shape(lambda: Follower(config, rngs=nnx.Rngs(0))),
+                         nnx.Param)[0]
+    params = jax.jit(lambda key: init_policy(key, config)[1])(jax.random.key(60))
+    assert params["decoder"]["action_embedding"]["kernel"].shape == (config.angle_size, 8)
+    assert params["decoder"]["cell"]["dense_i"]["kernel"].shape[0] == (
+        config.hidden + config.feature_size + 8)
+    assert count_parameters(params) == expected_parameter_count(config)
+    eval_policy, train_policy = (make_policy(graphdef, train=t) for t in (False, True))
+    tokens = random_tokens(jax.random.key(61), 5)
+    observation = random_observation(jax.random.key(62), config=config)
+
+    @jax.jit
+    def run(params):
+        state = eval_policy.start(params, tokens, jnp.int32(5))
+        moved = eval_policy.update(params, state, observation, jnp.int32(2))
+        stopped = eval_policy.update(params, state, observation, jnp.int32(NUM_SLOTS - 1))
+        return state, moved, stopped, eval_policy.act(params, moved, observation, None)
+
+    state, moved, stopped, (new_state, logits) = run(params)
+    assert state.previous_feature.shape == (config.angle_size,) == (config.previous_action_size,)
+    np.testing.assert_array_equal(state.previous_feature, 0.0)
+    np.testing.assert_array_equal(moved.previous_feature,
+                                  observation.candidate_features[2, -config.angle_size:])
+    np.testing.assert_array_equal(stopped.previous_feature,
+                                  params["decoder"]["stop_feature"][...][-config.angle_size:])
+    h_t, _, expected = reference_step(params, moved, observation, config)
+    np.testing.assert_allclose(new_state.hidden, h_t, atol=1e-4)
+    np.testing.assert_allclose(logits, expected, rtol=1e-4, atol=1e-4)
+
+    def train_log_p(params, key):
+        key_start, key_act = jax.random.split(key)
+        state = train_policy.start(params, tokens, jnp.int32(5), key_start)
+        state = train_policy.update(params, state, observation, jnp.int32(2))
+        _, logits = train_policy.act(params, state, observation, key_act)
+        return jax.nn.log_softmax(logits)[-1]
+
+    grads = jax.jit(jax.grad(train_log_p))(params, jax.random.key(63))
+    for path, leaf in jax.tree_util.tree_leaves_with_path(grads):
+        assert bool(jnp.all(jnp.isfinite(leaf))), jax.tree_util.keystr(path)
+        assert float(jnp.abs(leaf).sum()) > 0, jax.tree_util.keystr(path)
+
+
+@settings(max_examples=5, deadline=None)
+@given(rate=st.sampled_from([0.1, 0.3, 0.5]), seed=st.integers(0, 2**31 - 1))
+def test_byte_dropout_rate_scale_and_independence(rate, seed):
+    """byte_dropout drops round(256 rate) / 256 of the elements, scales the kept ones exactly
+    (the mean is preserved), and its masks are uncorrelated across keys and neighbours."""
+    x = jnp.ones((64, 2048))
+    key_a, key_b = jax.random.split(jax.random.key(seed))
+    threshold = round(rate * 256)
+    dropped = np.asarray(jax.jit(byte_dropout, static_argnums=2)(key_a, x, rate))
+    keep = dropped != 0
+    np.testing.assert_allclose(dropped[keep], 256 / (256 - threshold), rtol=1e-6)
+    assert abs(1 - keep.mean() - threshold / 256) < 0.01
+    assert abs(dropped.mean() - 1.0) < 0.02
+    other = np.asarray(byte_dropout(key_b, x, rate)) != 0
+    assert abs(np.corrcoef(keep.ravel(), other.ravel())[0, 1]) < 0.02
+    assert abs(np.corrcoef(keep[:, :-1].ravel(), keep[:, 1:].ravel())[0, 1]) < 0.02
+    # The random bytes are uniform: no byte value is much over- or under-represented.
+    top = np.asarray(hash_bits(key_a, (1 << 16,)) >> 24)
+    counts = np.bincount(top, minlength=256)
+    assert counts.min() > 0.7 * 256 and counts.max() < 1.3 * 256
+    # A pure function of the key, also under vmap.
+    batched = jax.vmap(byte_dropout, in_axes=(0, None, None))(jnp.stack([key_a, key_b]), x, rate)
+    np.testing.assert_array_equal(batched[0], dropped)
 
 
 def test_masked_candidates_get_zero_probability(split_model, eval_policy):
