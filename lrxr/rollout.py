@@ -88,10 +88,25 @@ def update_batch(policy: Policy, params, policy_state, observation, action):
         params, policy_state, observation, action)
 
 
+REMAT_POLICY = jax.checkpoint_policies.dots_with_no_batch_dims_saveable
+"""What a rematerialised rollout step keeps for the backward pass (`jax.checkpoint` policy):
+the outputs of the parameter matmuls (dots without batch dimensions, e.g. the LSTM gates and the
+attention queries). Everything else, above all the observed `[B, V, F + A]` panorama and
+candidate features, is recomputed from the step's carry (the env state gathers its features
+from the table again)."""
+
+
 def rollout(key, policy: Policy, params, graphs, features, batch, *, max_steps: int,
             mode: ActionMode = "greedy", teacher: env.TeacherKind = "path",
-            teacher_probability: float = 0.5, angle_repeat: int = 32):
+            teacher_probability: float = 0.5, angle_repeat: int = 32, remat: bool = False):
     """Runs a whole batch of episodes for `max_steps` steps (finished ones freeze).
+
+    Args:
+      remat: rematerialise each step in the backward pass (`jax.checkpoint` with
+        `REMAT_POLICY`) instead of storing its observations: the same values and gradients,
+        without the `[max_steps, B, V, F + A]` float32 residuals (hundreds of MB at training
+        sizes, which cost more to write and read back than the step costs to recompute).
+        Only matters under differentiation.
 
     Returns:
       `(final EnvState [B], StepRecord [max_steps, B, ...])`. Differentiable in `params` through
@@ -118,17 +133,45 @@ def rollout(key, policy: Policy, params, graphs, features, batch, *, max_steps: 
                             candidate_mask=observation.candidate_mask, live=live)
         return (env.step(graphs, state, action), policy_state), record
 
-    (state, _), records = jax.lax.scan(one_step, (state, policy_state),
-                                       jax.random.split(key_steps, max_steps))
+    scan = _remat_scan if remat else jax.lax.scan
+    (state, _), records = scan(one_step, (state, policy_state),
+                               jax.random.split(key_steps, max_steps))
     return state, records
 
 
+def _remat_scan(step, carry, xs):
+    """`lax.scan(jax.checkpoint(step, policy=REMAT_POLICY), carry, xs)`, but the carried leaves
+    that `step` passes through unchanged (an encoded instruction, say) are closed over instead
+    of carried: a checkpointed step saves its inputs, so a carried constant would otherwise be
+    stored once per step."""
+    leaves, treedef = jax.tree.flatten(carry)
+    first = jax.tree.map(lambda x: x[0], xs)
+    jaxpr = jax.make_jaxpr(step)(carry, first).jaxpr
+    fixed = [out is var for out, var in zip(jaxpr.outvars[:len(leaves)],
+                                            jaxpr.invars[:len(leaves)], strict=True)]
+    constants = [leaf for leaf, keep in zip(leaves, fixed, strict=True) if keep]
+
+    def merge(moving):
+        moving, constant = iter(moving), iter(constants)
+        return treedef.unflatten([next(constant) if keep else next(moving) for keep in fixed])
+
+    @functools.partial(jax.checkpoint, policy=REMAT_POLICY)
+    def moving_step(moving, x):
+        new_carry, out = step(merge(moving), x)
+        new_leaves = treedef.flatten_up_to(new_carry)
+        return [leaf for leaf, keep in zip(new_leaves, fixed, strict=True) if not keep], out
+
+    moving = [leaf for leaf, keep in zip(leaves, fixed, strict=True) if not keep]
+    moving, outs = jax.lax.scan(moving_step, moving, xs)
+    return merge(moving), outs
+
+
 @functools.partial(jax.jit, static_argnames=("policy", "max_steps", "mode", "teacher",
-                                             "angle_repeat"))
+                                             "angle_repeat", "remat"))
 def jit_rollout(key, policy: Policy, params, graphs, features, batch, *, max_steps: int,
                 mode: ActionMode = "greedy", teacher: env.TeacherKind = "path",
-                teacher_probability: float = 0.5, angle_repeat: int = 32):
+                teacher_probability: float = 0.5, angle_repeat: int = 32, remat: bool = False):
     """`rollout` under `jax.jit` (the policy's functions are static: one compile per policy)."""
     return rollout(key, policy, params, graphs, features, batch, max_steps=max_steps, mode=mode,
                    teacher=teacher, teacher_probability=teacher_probability,
-                   angle_repeat=angle_repeat)
+                   angle_repeat=angle_repeat, remat=remat)

@@ -73,6 +73,7 @@ class TrainConfig:
     teacher: Literal["path", "shortest"] = "path"
     threshold: float = 3.0
     angle_repeat: int = 32
+    remat: bool = False  # recompute rollout steps in the backward pass (`lrxr.rollout.rollout`)
     il: ILConfig = ILConfig()
     rl: RLConfig = RLConfig()
 
@@ -210,7 +211,7 @@ def il_loss(params, key, batch, *, policy: Policy, graphs, features, config: Tra
     state, records = rollout(key, policy, params, graphs, features, batch,
                              max_steps=config.max_steps, mode=mode, teacher=config.teacher,
                              teacher_probability=config.il.teacher_probability,
-                             angle_repeat=config.angle_repeat)
+                             angle_repeat=config.angle_repeat, remat=config.remat)
     loss = imitation_nll(records, batch.valid)
     success = _reached_goal(graphs, state, batch, config.threshold)
     return loss, {"loss": loss, "sr": _masked_mean(success.astype(jnp.float32),
@@ -223,7 +224,7 @@ def rl_loss(params, key, batch, *, policy: Policy, graphs, features, config: Tra
     key_rollout, key_critical = jax.random.split(key)
     state, records = rollout(key_rollout, policy, params, graphs, features, batch,
                              max_steps=config.max_steps, mode="sample", teacher=config.teacher,
-                             angle_repeat=config.angle_repeat)
+                             angle_repeat=config.angle_repeat, remat=config.remat)
     valid = batch.valid.astype(jnp.float32)
     reward = episode_reward(key_critical, config.rl.reward, graphs, state, batch,
                             threshold=config.threshold,

@@ -101,6 +101,38 @@ def test_imitation_loss_decreases_on_a_fixed_dataset(tiny_setup):
     assert losses[2] < losses[0] * 0.8, losses
 
 
+@pytest.mark.parametrize("phase", ["il", "rl"])
+def test_rematerialised_rollout_gives_the_same_loss_and_gradient(tiny_setup, phase):
+    """TrainConfig.remat recomputes each rollout step in the backward pass instead of storing
+    its observations: the loss and gradient stay the same (EnvDrop-style policy, feature
+    dropout, previous-action embedding: every random draw must be replayed exactly)."""
+    from lrxr.policy import init_policy, make_policy
+    from lrxr.trainer import _episode_weights
+
+    policy_config = dataclasses.replace(tiny_setup.policy_config, project_panorama=False,
+                                        project_candidates=False, feature_dropout=0.3,
+                                        action_embedding=4)
+    graphdef, params = init_policy(jax.random.key(3), policy_config)
+    policy = make_policy(graphdef, train=True)
+    episodes, weights = _episode_weights(tiny_setup.sources, tiny_setup.weights)
+    data = train_lib.make_train_data(make_batch(episodes, tiny_setup.graphs, tiny_setup.vocab,
+                                                tiny_setup.budget), weights)
+    batch = train_lib.sample_batch(jax.random.key(4), data, 8)
+    graphs, features = jax.device_put(tiny_setup.graphs), jax.device_put(tiny_setup.features)
+    loss_fn = train_lib.il_loss if phase == "il" else train_lib.rl_loss
+
+    def grad(remat):
+        config = dataclasses.replace(TINY, remat=remat)
+        return jax.jit(jax.grad(lambda p: loss_fn(p, jax.random.key(5), batch, policy=policy,
+                                                  graphs=graphs, features=features,
+                                                  config=config), has_aux=True))(params)
+
+    (plain, plain_info), (remat, remat_info) = grad(False), grad(True)
+    np.testing.assert_allclose(remat_info["loss"], plain_info["loss"], rtol=1e-6)
+    chex.assert_trees_all_close(remat, plain, rtol=1e-4, atol=1e-6)
+    assert sum(float(jnp.abs(leaf).sum()) for leaf in jax.tree.leaves(plain)) > 0
+
+
 # ---------------------------------------------------------------- REINFORCE on a one-step bandit
 
 
