@@ -22,10 +22,15 @@ Sizes (the policy trains with dropout 0.5):
 - `small`: the quickstart's model (word 64, hidden 128, visual 128), batch 100.
 - `envdrop`: the R2R-EnvDrop comparison: batch 64, word 256, hidden 512, EnvDrop-style
   attention and action scoring (`project_panorama=False, project_candidates=False`: no `g`),
-  feature dropout 0.3 as EnvDrop.
+  EnvDrop's previous-action input (`action_embedding=64`: tanh(Linear(128 -> 64)) of the last
+  action's angle features, next to the attended 2176-d view as in its `AttnDecoderLSTM`),
+  feature dropout 0.3 as EnvDrop, and `TrainConfig.remat` (steps recomputed in the backward
+  pass rather than their `[20, 64, 36, 2176]` observations stored).
 - `default_b64`: the paper's architecture at the EnvDrop sizes (batch 64), for comparison.
-- `envdrop_fd0` (not run by default): `envdrop` without feature dropout, which shows what
-  drawing the dropout masks (about 6.5 M Bernoulli draws per step at batch 64) costs on a CPU.
+- Diagnostics, not run by default: `envdrop_fd0` is `envdrop` without feature dropout (what the
+  6.5 M dropout draws per step cost); `envdrop_prev_feature` is `envdrop` with lrxr's default
+  previous-action input (the whole 2176-d feature of the last action into the LSTM) and no
+  remat, the configuration this benchmark compared before `action_embedding` existed.
 
 References printed with the table: the paper's implied rates (one RTX 3090: IL 100,000 updates
 of 100 episodes in 1,600 min = 104 episodes/s; RL 20,000 x 100 in 3,400 min = 9.8 episodes/s),
@@ -82,24 +87,33 @@ VISUAL_SIZE, ANGLE_REPEAT, MAX_TOKENS, MAX_STEPS = 2048, 32, 80, 20
 
 @dataclasses.dataclass(frozen=True)
 class Size:
-    """One benchmarked model size: policy overrides and the batch."""
+    """One benchmarked model size: policy (and training) overrides and the batch."""
 
     batch: int
     policy: dict
     note: str
+    train: dict = dataclasses.field(default_factory=dict)
+
+
+# R2R-EnvDrop's decoder (Tan et al., NAACL 2019, `AttnDecoderLSTM`): raw-feature attention and
+# scoring, the previous action as a 64-d embedding of its angle features, feature dropout 0.3.
+ENVDROP_POLICY = dict(word_dim=256, project_panorama=False, project_candidates=False,
+                      action_embedding=64, feature_dropout=0.3)
 
 
 SIZES = {
     "default": Size(100, {}, "paper model (word 300, hidden 512, visual 1024, g on views+cands)"),
     "small": Size(100, dict(word_dim=64, hidden=128, visual_hidden=128), "quickstart model"),
-    "envdrop": Size(ENVDROP_BATCH, dict(word_dim=256, project_panorama=False,
-                                        project_candidates=False, feature_dropout=0.3),
-                    "EnvDrop-style: no g, feature dropout 0.3"),
+    "envdrop": Size(ENVDROP_BATCH, ENVDROP_POLICY,
+                    "EnvDrop-style: no g, 64-d action embedding, feature dropout 0.3, remat",
+                    train=dict(remat=True)),
     "default_b64": Size(ENVDROP_BATCH, {}, "paper model at EnvDrop sizes"),
-    # Diagnostic: what `envdrop` costs without its feature dropout (random bits per channel).
-    "envdrop_fd0": Size(ENVDROP_BATCH, dict(word_dim=256, project_panorama=False,
-                                            project_candidates=False),
-                        "envdrop without feature dropout (diagnostic)"),
+    # Diagnostics (not run by default): `envdrop` without its feature dropout, and with lrxr's
+    # default previous-action input (the whole 2176-d feature) and no rematerialisation.
+    "envdrop_fd0": Size(ENVDROP_BATCH, dict(ENVDROP_POLICY, feature_dropout=0.0),
+                        "envdrop without feature dropout (diagnostic)", train=dict(remat=True)),
+    "envdrop_prev_feature": Size(ENVDROP_BATCH, dict(ENVDROP_POLICY, action_embedding=0),
+                                 "envdrop, LSTM reads the previous 2176-d feature, no remat"),
 }
 
 
@@ -190,7 +204,7 @@ def measure(name: str, size: Size, phase: str, *, vocab_size: int, graphs, featu
     load = os.getloadavg()[0]
     policy_config = PolicyConfig(vocab_size=vocab_size, **size.policy)
     config = train_lib.TrainConfig(batch_size=size.batch, max_steps=MAX_STEPS, chunk=iterations,
-                                   angle_repeat=ANGLE_REPEAT)
+                                   angle_repeat=ANGLE_REPEAT, **size.train)
     graphdef, params = init_params(jax.random.key(0), policy_config)
     policy = make_policy(graphdef, train=True)
     runner = train_lib.init_runner(jax.random.key(1), params, config)
