@@ -10,8 +10,8 @@ the two backends agree bit for bit.
 
 Recurrence (Ilharco et al. 2019): ``D[0, 0] = 0``, ``D[i, 0] = D[0, j] = inf`` otherwise,
 ``D[i, j] = w_j d(q_i, r_j) + min(D[i-1, j], D[i, j-1], D[i-1, j-1])``, DTW ``= D[n, m]``.
-Each episode updates one whole DP row per outer step; the episodes of a batch run
-concurrently over the host's cores (``numba.prange``).
+Each episode updates two whole DP rows per pass (see :func:`_episode`); the episodes of a
+batch run concurrently over the host's cores (``numba.prange``).
 
 The kernel is compiled on first use (cached on disk by numba) and is called under ``jit``
 through ``jax.pure_callback`` (see :func:`lrxr.metrics.batched_dtw`).
@@ -43,10 +43,11 @@ def available() -> bool:
     return numba is not None
 
 
-def _episode(table, q, n, r, m, w, weighted, cols, weights, prev, cur):
+def _episode(table, q, n, r, m, w, weighted, cols, prev, cur):
     """DTW of one episode: ``table`` ``[N, N]``, paths ``q[:n]``, ``r[:m]``, weights ``w``.
 
-    ``cols`` / ``weights`` (``[L_r]``) and ``prev`` / ``cur`` (``[L_r + 1]``) are scratch.
+    ``cols`` (``[L_r]``) and ``prev`` / ``cur`` (``[L_r + 1]``) are scratch; ``w`` is read only
+    when ``weighted``.
     Lengths are clamped into ``[1, L]`` and node ids into ``[0, N)`` (memory safety for
     unchecked traced input). Rows are computed two at a time, the second one column behind
     the first (a two-cell anti-diagonal per inner step), so the two ``left`` dependency chains
@@ -59,7 +60,6 @@ def _episode(table, q, n, r, m, w, weighted, cols, weights, prev, cur):
     m = min(max(m, 1), r.shape[0])
     for j in range(m):
         cols[j] = min(max(r[j], 0), last)
-        weights[j] = w[j] if weighted else 1
     prev[0] = 0
     for j in range(1, m + 1):
         prev[j] = inf
@@ -67,7 +67,7 @@ def _episode(table, q, n, r, m, w, weighted, cols, weights, prev, cur):
     while i + 1 < n:  # rows i and i + 1 into cur and (in place) prev
         upper = table[min(max(q[i], 0), last)]
         lower = table[min(max(q[i + 1], 0), last)]
-        cost = upper[cols[0]] * weights[0] if weighted else upper[cols[0]]
+        cost = upper[cols[0]] * w[0] if weighted else upper[cols[0]]
         left_u = cost + min(prev[1], prev[0])  # D[i, 0]
         cur[1] = left_u
         diag_u = prev[1]
@@ -75,15 +75,15 @@ def _episode(table, q, n, r, m, w, weighted, cols, weights, prev, cur):
         diag_l = inf  # D[i, j - 2]
         for j in range(1, m):
             up_u = prev[j + 1]
-            cost = upper[cols[j]] * weights[j] if weighted else upper[cols[j]]
+            cost = upper[cols[j]] * w[j] if weighted else upper[cols[j]]
             value_u = cost + min(left_u, min(up_u, diag_u))  # D[i, j]
-            cost = lower[cols[j - 1]] * weights[j - 1] if weighted else lower[cols[j - 1]]
+            cost = lower[cols[j - 1]] * w[j - 1] if weighted else lower[cols[j - 1]]
             value_l = cost + min(left_l, min(left_u, diag_l))  # D[i + 1, j - 1]
             cur[j + 1] = value_u
             prev[j] = value_l  # prev[j] was read (as diag_u) an iteration ago
             diag_u, left_u = up_u, value_u
             diag_l, left_l = cur[j], value_l
-        cost = lower[cols[m - 1]] * weights[m - 1] if weighted else lower[cols[m - 1]]
+        cost = lower[cols[m - 1]] * w[m - 1] if weighted else lower[cols[m - 1]]
         prev[m] = cost + min(left_l, min(left_u, diag_l))  # D[i + 1, m - 1]
         prev[0] = inf
         i += 2
@@ -93,7 +93,7 @@ def _episode(table, q, n, r, m, w, weighted, cols, weights, prev, cur):
         diag = prev[0]
         for j in range(m):
             up = prev[j + 1]
-            cost = upper[cols[j]] * weights[j] if weighted else upper[cols[j]]
+            cost = upper[cols[j]] * w[j] if weighted else upper[cols[j]]
             left = cost + min(left, min(up, diag))
             cur[j + 1] = left
             diag = up
@@ -106,13 +106,12 @@ def _batch(tables, per_episode, q, n, r, m, w, weighted, out):
     batch, width = r.shape
     for b in _prange(batch):
         cols = np.empty(width, np.int32)
-        weights = np.empty(width, tables.dtype)
         prev = np.empty(width + 1, tables.dtype)
         cur = np.empty(width + 1, tables.dtype)
         table = tables[b] if per_episode else tables[0]
         row_weights = w[b] if weighted else w[0]
         out[b] = _compiled_episode(
-            table, q[b], n[b], r[b], m[b], row_weights, weighted, cols, weights, prev, cur
+            table, q[b], n[b], r[b], m[b], row_weights, weighted, cols, prev, cur
         )
 
 
