@@ -126,8 +126,9 @@ def _field_error(episode: Episode, field: str, message: str, code: str = "bad_va
 
 
 def _token_segments(episode: Episode, vocab: Vocab) -> list[list[int]]:
-    """Token ids of each sub-instruction (or the one instruction); each non-empty."""
-    if episode.sub_instructions is None:
+    """Token ids of each sub-instruction (or the one instruction, also when there are no
+    sub-paths to align them with); each non-empty."""
+    if episode.sub_paths is None:
         ids = vocab.encode_ids(episode.instruction)
         if not ids:
             raise _field_error(
@@ -152,7 +153,7 @@ def _token_segments(episode: Episode, vocab: Vocab) -> list[list[int]]:
 def _landmark_positions(episode: Episode) -> list[int]:
     """Path index of the end of each sub-path; the last path index when there are none."""
     path = episode.path
-    if episode.sub_paths is None:  # Episode checks that sub_instructions is None too
+    if episode.sub_paths is None:
         return [len(path) - 1]
     if len(episode.sub_paths) != len(episode.sub_instructions):
         raise _field_error(

@@ -75,10 +75,10 @@ class Episode:
             raise ValueError(
                 f"episode {self.instruction_id}: kind {self.kind!r} is not one of {KINDS}"
             )
-        if (self.sub_instructions is None) != (self.sub_paths is None):
+        if self.sub_instructions is None and self.sub_paths is not None:
             raise ValueError(
-                f"episode {self.instruction_id}: sub_instructions and sub_paths "
-                "must both be given or both be None"
+                f"episode {self.instruction_id}: sub_paths need sub_instructions: both "
+                "must be given, both None, or only sub_instructions (no sub-paths)"
             )
 
     @property
@@ -89,7 +89,7 @@ class Episode:
     @property
     def has_sub_annotations(self) -> bool:
         """Whether the episode carries sub-instructions and sub-paths."""
-        return self.sub_instructions is not None
+        return self.sub_paths is not None
 
     @property
     def num_edges(self) -> int:

@@ -13,6 +13,11 @@ Each instruction becomes one `Episode` (id `f"{path_id}_{k}"`, `source="fgr2r"`)
 `instruction` is the original R2R text, `sub_instructions` the token lists joined by single
 spaces and `sub_paths` the chunks cut from `path`.
 
+The test split (`FGR2R_test.json`, R2R's test paths: only the start viewpoint) has
+`new_instructions` but no `chunk_view`: in a file where no record has `chunk_view`, episodes
+keep their sub-instructions with `sub_paths=None`. In a file where some record has it, every
+record must (a record without it is a `missing_field` error), and it is checked as below.
+
 The annotations are aligned with `instructions` by position. The real val_seen file has one
 path (path_id 757) with four R2R instructions but fine-grained annotations for only the first
 three; such trailing instructions load as complete-only episodes (`sub_instructions=None`),
@@ -23,6 +28,7 @@ the same as R2R. Annotations for more instructions than exist, or `new_instructi
 from __future__ import annotations
 
 import ast
+from collections.abc import Callable
 
 from lrxr.data.episode import DataError
 from lrxr.data.r2r import R2RRecord, SubAnnotations, r2r_style_loader
@@ -36,8 +42,9 @@ _FIELDS = {
 }
 
 
-def _parse_annotations(record: R2RRecord) -> tuple[list, list]:
-    """The record-level `new_instructions` literal and `chunk_view` list, length-checked."""
+def _parse_annotations(record: R2RRecord, *, chunks: bool = True) -> tuple[list, list | None]:
+    """The record-level `new_instructions` literal and `chunk_view` list, length-checked
+    (`chunks=False`: a split without `chunk_view`, None in its place)."""
     reader = record.reader
     literal = reader.text("new_instructions")
     try:
@@ -59,8 +66,8 @@ def _parse_annotations(record: R2RRecord) -> tuple[list, list]:
             f"instruction), got {type(new_instructions).__name__}",
             "wrong_type",
         )
-    chunk_view = reader.items("chunk_view")
-    if len(new_instructions) != len(chunk_view):
+    chunk_view = reader.items("chunk_view") if chunks else None
+    if chunk_view is not None and len(new_instructions) != len(chunk_view):
         raise reader.error(
             "chunk_view",
             f"{len(chunk_view)} chunk_view entries but "
@@ -78,7 +85,8 @@ def _parse_annotations(record: R2RRecord) -> tuple[list, list]:
 
 
 def _sub_annotations(record: R2RRecord, k: int, tokens, chunks, *, file: str):
-    """Sub-instruction texts and sub-paths of instruction k (raises `DataError`)."""
+    """Sub-instruction texts and sub-paths of instruction k (raises `DataError`); sub-paths
+    None when `chunks` is None (a split without `chunk_view`)."""
 
     def error(field, reason, code):
         return DataError(reason, file=file, record=f"{record.path_id}_{k}", field=field, code=code)
@@ -89,6 +97,9 @@ def _sub_annotations(record: R2RRecord, k: int, tokens, chunks, *, file: str):
         raise error(
             "new_instructions", f"new_instructions[{k}] must be a list of token lists", "wrong_type"
         )
+    texts = tuple(" ".join(sub) for sub in tokens)
+    if chunks is None:
+        return texts, None
     if not isinstance(chunks, list):
         raise error(
             "chunk_view", f"chunk_view[{k}] must be a list of [start, end] ranges", "wrong_type"
@@ -121,23 +132,32 @@ def _sub_annotations(record: R2RRecord, k: int, tokens, chunks, *, file: str):
                 "bad_value",
             )
         sub_paths.append(record.path[start - 1 : end])
-    texts = tuple(" ".join(sub) for sub in tokens)
     return texts, tuple(sub_paths)
 
 
-def _annotations(record: R2RRecord) -> SubAnnotations:
-    """The record's annotations (raises `DataError`), per instruction; trailing instructions
-    without annotations have none (see the module docstring)."""
-    new_instructions, chunk_view = _parse_annotations(record)
+def _annotations(records: list) -> Callable[[R2RRecord], SubAnnotations]:
+    """The annotation reader of a file: with sub-paths unless no record has `chunk_view`."""
+    chunks = any(isinstance(raw, dict) and "chunk_view" in raw for raw in records)
 
-    def sub_annotations(k: int):
-        if k >= len(new_instructions):
-            return None, None
-        return _sub_annotations(
-            record, k, new_instructions[k], chunk_view[k], file=record.reader.file
-        )
+    def of_record(record: R2RRecord) -> SubAnnotations:
+        """The record's annotations (raises `DataError`), per instruction; trailing
+        instructions without annotations have none (see the module docstring)."""
+        new_instructions, chunk_view = _parse_annotations(record, chunks=chunks)
 
-    return sub_annotations
+        def sub_annotations(k: int):
+            if k >= len(new_instructions):
+                return None, None
+            return _sub_annotations(
+                record,
+                k,
+                new_instructions[k],
+                None if chunk_view is None else chunk_view[k],
+                file=record.reader.file,
+            )
+
+        return sub_annotations
+
+    return of_record
 
 
 load_fgr2r = r2r_style_loader(

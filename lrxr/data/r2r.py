@@ -126,7 +126,7 @@ def r2r_style_loader(
     *,
     source: str,
     fields: Mapping[str, str],
-    annotations: Callable[[R2RRecord], SubAnnotations] | None = None,
+    annotations: Callable[[list], Callable[[R2RRecord], SubAnnotations]] | None = None,
     module: str,
     doc: str,
 ) -> Callable[..., list[Episode]]:
@@ -135,9 +135,10 @@ def r2r_style_loader(
     Args:
       source: `Episode.source`; the loader is named `load_<source>`.
       fields: `Episode` attribute -> file field names for messages (see `check_structure`).
-      annotations: reads a checked record's sub-annotations (a `DataError` skips the whole
-        record) and returns their `SubAnnotations` (a `DataError` there skips one
-        instruction). None: no sub-annotations.
+      annotations: given the file's raw records, the function that reads a checked record's
+        sub-annotations (a `DataError` skips the whole record) and returns their
+        `SubAnnotations` (a `DataError` there skips one instruction); the file decides, as
+        FG-R2R's test split has no sub-paths at all. None: no sub-annotations.
       module: the module the loader is defined in (`__name__` there).
       doc: the loader's docstring.
 
@@ -145,7 +146,6 @@ def r2r_style_loader(
       `load(path, graphs=None, errors="raise", report=None, *, split=None)`: one episode per
       instruction, in file order, `kind="complete"`.
     """
-    sub_annotations_of = annotations if annotations is not None else _no_sub_annotations
 
     def load(
         path: str | os.PathLike,
@@ -161,7 +161,9 @@ def r2r_style_loader(
         checker = PathChecker(graphs) if graphs is not None else None
         seen: set[int] = set()
         episodes = []
-        for index, raw in enumerate(read_json_list(path)):
+        records = read_json_list(path)
+        sub_annotations_of = annotations(records) if annotations else _no_sub_annotations
+        for index, raw in enumerate(records):
             with policy.guard():
                 record = parse_r2r_record(raw, index, file=file, seen=seen, checker=checker)
                 sub_annotations = sub_annotations_of(record)

@@ -323,15 +323,17 @@ def check_structure(
     if episode.sub_instructions is None:
         return
     subs, sub_paths = episode.sub_instructions, episode.sub_paths
+    for i, text in enumerate(subs):
+        if not text.strip():
+            raise error("sub_instructions", f"sub-instruction {i} is empty", "empty_instruction")
+    if sub_paths is None:  # sub-instructions without sub-paths (FG-R2R test)
+        return
     if len(subs) != len(sub_paths):
         raise error(
             "sub_instructions",
             f"{len(subs)} sub-instructions but {len(sub_paths)} sub-paths",
             "count_mismatch",
         )
-    for i, text in enumerate(subs):
-        if not text.strip():
-            raise error("sub_instructions", f"sub-instruction {i} is empty", "empty_instruction")
     problem = tiling_problem(episode.path, sub_paths)
     if problem is not None:
         raise error("sub_paths", problem, "sub_paths_do_not_tile")

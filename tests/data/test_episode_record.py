@@ -68,7 +68,9 @@ def test_bad_kind_and_half_annotations_are_rejected():
     with pytest.raises(ValueError, match="kind"):
         make_episode(kind="partial")
     with pytest.raises(ValueError, match="both"):
-        make_episode(sub_instructions=("x",))
+        make_episode(sub_paths=(("a",),))
+    # Sub-instructions without sub-paths (FG-R2R test) are an episode, not one with landmarks.
+    assert not make_episode(sub_instructions=("x",)).has_sub_annotations
 
 
 def test_data_error_names_file_record_field():

@@ -112,3 +112,35 @@ def test_real_pairs_are_valid_episodes(data_dir, real_graphs):
     synthesized = synthesized_pairs(episodes, graphs=real_graphs)
     assert len(subs) == sum(len(e.sub_instructions) for e in episodes)
     assert validate_episodes(subs + synthesized, real_graphs) == subs + synthesized
+
+
+def _test_split(records):
+    """FGR2R_test.json's shape: R2R test records (the start viewpoint only, no distance) with
+    `new_instructions` and no `chunk_view`."""
+    out = []
+    for record in records:
+        record = {k: v for k, v in record.items() if k not in ("chunk_view", "distance")}
+        out.append({**record, "path": record["path"][:1]})
+    return out
+
+
+def test_test_split_without_chunk_view_keeps_sub_instructions(graphs, tmp_path):
+    path = tmp_path / "FGR2R_test.json"
+    path.write_text(json.dumps(_test_split(json.loads(FILE.read_text()))))
+    episodes = load_fgr2r(path, graphs)
+    assert [e.instruction_id for e in episodes] == ["7_0", "7_1", "7_2", "8_0", "8_1", "8_2", "8_3"]
+    first = episodes[0]
+    assert first.split == "test" and first.path == ("a0",) and not first.has_goal
+    assert first.sub_instructions == ("walk past the sofa", "turn left", "stop at the door")
+    assert all(e.sub_paths is None for e in episodes)
+    assert sub_pairs(episodes, graphs=graphs) == []  # no sub-paths, no sub pairs
+
+
+def test_a_record_with_chunk_view_is_still_checked(graphs, tmp_path):
+    records = _test_split(json.loads(FILE.read_text()))
+    records[1]["chunk_view"] = [[[1, 9]]]  # out of range of the 1-viewpoint path
+    path = tmp_path / "FGR2R_test.json"
+    path.write_text(json.dumps(records))
+    with pytest.raises(ValueError, match="chunk_view") as info:
+        load_fgr2r(path, graphs)
+    assert info.value.field == "chunk_view"
