@@ -25,7 +25,10 @@ load_landmark_rxr = guide_loader(
     doc="""Loads `LandmarkRxR_<split>.json` into episodes with sub-instructions and sub-paths.
 
     Args: as `lrxr.data.load_rxr`; `path` is a JSON list, plain or gzipped (see the module
-    docstring).
+    docstring). The schema above is the documented one: no public source confirms the
+    released files' field names, so `fields` maps a documented name to the file's
+    (`fields={"sub_paths": "landmark_paths"}`), and a record missing a field names the fields
+    it has.
 
     Returns:
       Episodes in file order (`source="landmark_rxr"`, `kind="complete"`).

@@ -15,7 +15,7 @@ part, "en-RxR", as used for Landmark-RxR.
 from __future__ import annotations
 
 import os
-from collections.abc import Callable, Iterable
+from collections.abc import Callable, Iterable, Mapping
 from typing import Any
 
 from lrxr.data import validation
@@ -157,8 +157,10 @@ def guide_loader(
       doc: the loader's docstring.
 
     Returns:
-      `load(path, graphs=None, errors="raise", report=None, *, languages=None)`: the episodes of
-      the kept languages, in file order.
+      `load(path, graphs=None, errors="raise", report=None, *, languages=None, fields=None)`:
+      the episodes of the kept languages, in file order. `fields` maps documented field names
+      to the names a file uses instead (`{"sub_paths": "landmark_paths"}`); a record that
+      lacks a documented field names the fields it has.
     """
 
     def load(
@@ -168,8 +170,10 @@ def guide_loader(
         report: list | None = None,
         *,
         languages: str | Iterable[str] | None = None,
+        fields: Mapping[str, str] | None = None,
     ) -> list[Episode]:
         file = str(path)
+        documented = {found: name for name, found in (fields or {}).items()}
         chosen = language_filter(languages)
         policy = validation.ErrorPolicy(errors, report, file)
         checker = validation.PathChecker(graphs) if graphs is not None else None
@@ -181,9 +185,11 @@ def guide_loader(
                 continue
             if skipped_by_language(raw, chosen):
                 continue
+            if documented and isinstance(raw, dict):
+                raw = {documented.get(k, k): v for k, v in raw.items()}
             with policy.guard():
-                episodes.append(
-                    parse_guide_record(
+                try:
+                    episode = parse_guide_record(
                         raw,
                         f"at {position} {number}",
                         file=file,
@@ -192,11 +198,26 @@ def guide_loader(
                         source=source,
                         sub_fields=sub_fields,
                     )
-                )
+                except DataError as error:
+                    raise _with_fields_found(error, raw) from None
+                episodes.append(episode)
         policy.finish(stacklevel=3)
         return episodes
 
     return validation.named_loader(load, source=source, module=module, doc=doc)
+
+
+def _with_fields_found(error: DataError, raw: object) -> DataError:
+    """A `missing_field` error that also lists the record's fields (others pass unchanged)."""
+    if error.code != "missing_field" or not isinstance(raw, dict):
+        return error
+    reason = (
+        f"{error.reason}; the record has {', '.join(sorted(map(str, raw)))} (other names: "
+        f"fields={{{error.field!r}: <name>}})"
+    )
+    return DataError(
+        reason, file=error.file, record=error.record, field=error.field, code=error.code
+    )
 
 
 load_rxr = guide_loader(
@@ -216,6 +237,8 @@ load_rxr = guide_loader(
       report: optional list receiving a `SkippedRecord` per skipped record.
       languages: keep only these languages (a string or strings); None keeps all. en-RxR is
         `EN_RXR = ("en-IN", "en-US")`. Filtered-out records are not validated.
+      fields: documented field name -> the name this file uses for it, e.g.
+        `{"instruction": "text"}`; None: the documented names.
 
     Returns:
       Episodes in file order (`source="rxr"`, `kind="complete"`, split from each record).

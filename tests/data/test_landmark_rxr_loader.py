@@ -3,11 +3,12 @@
 from __future__ import annotations
 
 import gzip
+import json
 from pathlib import Path
 
 import pytest
 
-from lrxr.data import EN_RXR, load_landmark_rxr, tiling_problem
+from lrxr.data import EN_RXR, DataError, load_landmark_rxr, tiling_problem
 from lrxr.graphs import load_graphs
 
 FIXTURES = Path(__file__).resolve().parents[1] / "fixtures" / "episodes"
@@ -51,3 +52,16 @@ def test_gzipped_json_loads_too(tmp_path):
     path = tmp_path / "LandmarkRxR_val_seen.json.gz"
     path.write_bytes(gzip.compress(FILE.read_bytes()))
     assert load_landmark_rxr(path) == load_landmark_rxr(FILE)
+
+
+def test_other_field_names_are_mapped_or_listed(graphs, tmp_path):
+    records = json.loads(FILE.read_text())
+    for record in records:
+        record["landmark_paths"] = record.pop("sub_paths")
+    path = tmp_path / "LandmarkRxR_val_seen.json"
+    path.write_text(json.dumps(records))
+    with pytest.raises(DataError, match="missing field; the record has .*landmark_paths") as info:
+        load_landmark_rxr(path, graphs)
+    assert (info.value.field, info.value.code) == ("sub_paths", "missing_field")
+    mapped = load_landmark_rxr(path, graphs, fields={"sub_paths": "landmark_paths"})
+    assert mapped == load_landmark_rxr(FILE, graphs)
