@@ -2,7 +2,12 @@
 share.
 
 A table is a list of `PaperModel`s (the paper's numbered rows: which training pairs, which RL
-reward, whose IL phase an RL row continues) and a `TableConfig` (world, model, schedule, seeds).
+reward, whose IL phase an RL row continues) and a `TableConfig` (data, model, schedule, seeds).
+The data is the synthetic world (`--data synthetic`, the default) or the real files under
+`--data-dir` (`--data real`, laid out as `lrxr.experiment_data.real` documents), loaded by
+`lrxr.experiment_data`; only the files the chosen models need are read, and a missing one is
+one error naming it and what it is for, before anything trains. `--paper` is the paper's
+settings on real data (`paper_config`).
 `run_table` trains each requested model with `TrainConfig.seeds` seeds as one vmapped program
 (`lrxr.training.updates.run_seeds_chunk`), scores the `S` parameter sets of its last
 validation in one rollout per batch, and writes
@@ -28,64 +33,107 @@ import sys
 import time
 from collections.abc import Callable, Mapping, Sequence
 from pathlib import Path
-from typing import Annotated, Any
+from typing import Annotated, Literal
 
 import numpy as np
 import tyro
 
-from experiments.quickstart import QuickstartConfig, data_policy
 from lrxr import plots
 from lrxr.checkpoint import Checkpointer
 from lrxr.config import ConfigError, cli, to_dict, usage_error, writable_dir
-from lrxr.data import PaddingBudget, build_vocab
+from lrxr.data import DataError
+from lrxr.data.location import NO_DATA_MESSAGE, find_data_dir
+from lrxr.experiment_data import DATA_FIELDS, ExperimentData, RealDataConfig
+from lrxr.features import FeatureError
+from lrxr.graphs import GraphError
 from lrxr.policy import PolicyConfig, count_parameters
 from lrxr.synthetic import WorldConfig
 from lrxr.tables import format_table
 from lrxr.training.loop import LoopConfig, TrainSetup, initial_runner, make_train
-from lrxr.training.updates import ILConfig, TrainConfig
+from lrxr.training.updates import ILConfig, RLConfig, TrainConfig
 
 __all__ = [
     "Command",
+    "DataRequest",
     "PAIR_NAMES",
     "PaperModel",
     "TableConfig",
-    "TableData",
     "TableSpec",
     "draw",
     "fast_config",
     "main",
     "markdown_table",
+    "paper_config",
     "parse_models",
     "run_table",
     "seed_statistics",
-    "table_data",
 ]
-
-
-_QUICKSTART = QuickstartConfig()
 
 
 @dataclasses.dataclass(frozen=True)
 class TableConfig:
     """What every model of a table shares (saved in each model's `config.json`)."""
 
+    data: Literal["synthetic", "real"] = "synthetic"
+    """The synthetic world (`world`) or the real files under `--data-dir` (`real`)."""
     # The quickstart's world: 40 training houses, so that unseen houses can be generalised to.
-    world: WorldConfig = _QUICKSTART.world
-    policy: PolicyConfig = _QUICKSTART.policy
-    """The quickstart's follower; `vocab_size`, `feature_size`, `angle_size` come from the data."""
+    world: WorldConfig = WorldConfig(train_houses=40, train_instructions=5000)
+    real: RealDataConfig = RealDataConfig()
+    # The quickstart's follower (the paper's architecture at CPU widths); `vocab_size`,
+    # `feature_size` and `angle_size` come from the data.
+    policy: PolicyConfig = PolicyConfig(
+        word_dim=64, hidden=128, visual_hidden=64, dropout=0.2, **DATA_FIELDS
+    )
     # The quickstart's optimisation at a schedule that fits the 2-hour budget of Tables 3 + 4
     # with 3 seeds on a 2-core CPU (see the README's paper-tables section).
-    train: TrainConfig = dataclasses.replace(
-        _QUICKSTART.train,
+    train: TrainConfig = TrainConfig(
         seeds=3,
-        il=dataclasses.replace(_QUICKSTART.train.il, iterations=400),
-        rl=dataclasses.replace(_QUICKSTART.train.rl, iterations=200),
+        batch_size=64,
+        learning_rate=1.5e-3,
+        max_steps=14,
+        chunk=25,
+        angle_repeat=8,
+        il=ILConfig(iterations=400, forcing="student"),
+        rl=RLConfig(iterations=200, reward="focal_soft", learning_rate=2e-4, il_weight=0.5),
     )
     # Validation only at phase ends (the results), checkpoints every 200 updates (resume).
     loop: LoopConfig = LoopConfig(
         eval_every=10**9, save_every=200, keep_last=1, eval_batch_size=100, summary=False
     )
     min_word_count: int = 2
+    token_cap: int | None = None
+    """Instructions are cut to this many tokens (R2R code uses 80); None: the longest fits."""
+
+
+def paper_config() -> TableConfig:
+    """The paper's settings (He et al. 2021, section 4 and the supplement) on real data: image
+    features and GloVe-300 embeddings required, the paper-size follower (`PolicyConfig`'s
+    defaults: word 300, hidden 512, visual 1024, dropout 0.5), batch 100, learning rate 1e-4,
+    100,000 IL iterations of student forcing then 20,000 of pure REINFORCE (il_weight 0),
+    the soft focal reward's lambda = 10 and 2 critical points, and at most 10 steps per
+    sub-trajectory in re-initialization. One seed. Not named by the paper: 35 steps per
+    episode (R2R-EnvDrop's limit; en-RxR paths are longer than R2R's), word count >= 2."""
+    return TableConfig(
+        data="real",
+        real=RealDataConfig(features="image", embeddings="glove"),
+        policy=PolicyConfig(**DATA_FIELDS),
+        train=TrainConfig(
+            seeds=1,
+            batch_size=100,
+            learning_rate=1e-4,
+            max_steps=35,
+            il=ILConfig(iterations=100_000, forcing="student"),
+            rl=RLConfig(iterations=20_000, focal_weight=10.0, critical_points=2, il_weight=0.0),
+        ),
+        loop=LoopConfig(
+            eval_every=10_000,
+            save_every=1_000,
+            keep_last=2,
+            eval_batch_size=100,
+            reinit_patience=10,
+            summary=False,
+        ),
+    )
 
 
 def fast_config() -> TableConfig:
@@ -130,39 +178,18 @@ class PaperModel:
         return " + ".join(PAIR_NAMES.get(p, p) for p in self.pairs)
 
 
-@dataclasses.dataclass
-class TableData:
-    """A table's data, loaded once: every source any of its models trains on, the validation
-    splits, and the one vocabulary, padding budget and policy config all models share."""
+@dataclasses.dataclass(frozen=True)
+class DataRequest:
+    """What a table's `load` is asked for.
 
-    graphs: Any
-    features: Any
-    sources: dict[str, list]
-    validation: dict[str, list]
-    vocab: Any
-    budget: Any
-    policy_config: Any
-    notes: list[str] = dataclasses.field(default_factory=list)  # printed with the table
+    Attributes:
+      data_dir: the real data folder (`--data-dir`); None: the synthetic world.
+      pairs: the training sources the chosen models train on (their IL branch's for RL rows);
+        only these are loaded, so a model whose files are missing is named by them.
+    """
 
-
-def table_data(config, graphs, features, sources, validation, instructions, log) -> TableData:
-    """A `TableData` whose vocabulary comes from `instructions` and whose padding budget and
-    policy sizes fit every episode of `sources` and `validation`."""
-    vocab = build_vocab(instructions, min_count=config.min_word_count)
-    everything = [e for group in (*sources.values(), *validation.values()) for e in group]
-    log(
-        f"data: {', '.join(f'{k} {len(v)}' for k, v in sources.items())} training pairs; "
-        + ", ".join(f"{k} {len(v)}" for k, v in validation.items())
-    )
-    return TableData(
-        graphs=graphs,
-        features=features,
-        sources=sources,
-        validation=validation,
-        vocab=vocab,
-        budget=PaddingBudget.from_episodes(everything, vocab),
-        policy_config=data_policy(config, len(vocab.words), features.feature_size),
-    )
+    data_dir: Path | None
+    pairs: frozenset[str]
 
 
 @dataclasses.dataclass(frozen=True)
@@ -176,9 +203,9 @@ class TableSpec:
       layouts: column groups, each `(heading, metrics)`, e.g. `("Table 3", ("ndtw", ...))`;
         one Markdown table per layout.
       figure_metrics: the val_unseen metrics drawn in the figure.
-      paper: the paper's published numbers, `{model: {split: {metric: percent}}}` (what is
-        not there is printed as "n/a").
-      load: `load(config, log) -> TableData`.
+      paper: the paper's published numbers, `{model: {split: {metric: percent}}}`
+        (`lrxr.paper`; what is not there is printed as "n/a").
+      load: `load(config, DataRequest, log) -> ExperimentData`.
     """
 
     name: str
@@ -187,7 +214,7 @@ class TableSpec:
     layouts: tuple[tuple[str, tuple[str, ...]], ...]
     figure_metrics: tuple[str, ...]
     paper: Mapping[int, Mapping[str, Mapping[str, float]]]
-    load: Callable[[Any, Callable[[str], None]], TableData]
+    load: Callable[[TableConfig, DataRequest, Callable[[str], None]], ExperimentData]
 
     @property
     def rl_rewards(self) -> tuple[str, ...]:
@@ -235,20 +262,18 @@ def _model_train_config(model: PaperModel, spec: TableSpec, train: TrainConfig) 
     )
 
 
-def _setup(model: PaperModel, spec: TableSpec, data: TableData) -> TrainSetup:
-    pairs = spec.model(model.branch).pairs if model.branch else model.pairs
+def _il_pairs(model: PaperModel, spec: TableSpec) -> tuple[str, ...]:
+    """The pairs a model trains on: its own, or its IL branch's for an RL row."""
+    return spec.model(model.branch).pairs if model.branch else model.pairs
+
+
+def _setup(model: PaperModel, spec: TableSpec, data: ExperimentData) -> TrainSetup:
+    pairs = _il_pairs(model, spec)
     missing = [p for p in pairs if not data.sources.get(p)]
     if missing:
         raise ConfigError(f"model #{model.number}: no training pairs of {missing}")
-    return TrainSetup(
-        graphs=data.graphs,
-        features=data.features,
-        sources=data.sources,
+    return data.setup(
         weights={name: float(name in pairs) for name in data.sources},
-        validation=data.validation,
-        vocab=data.vocab,
-        budget=data.budget,
-        policy_config=data.policy_config,
         reward_weights=None
         if model.reward is None
         else [float(r == model.reward) for r in spec.rl_rewards],
@@ -400,22 +425,35 @@ def draw(spec: TableSpec, results: Mapping[int, Mapping], split: str, path: Path
     return path
 
 
-def run_table(spec: TableSpec, config, numbers: Sequence[int], out: Path, *, log=print) -> dict:
+def run_table(
+    spec: TableSpec,
+    config: TableConfig,
+    numbers: Sequence[int],
+    out: Path,
+    *,
+    data_dir: Path | None = None,
+    log=print,
+) -> dict:
     """Trains (or reads back) the models `numbers` of `spec` into `out` and writes the table's
-    JSON, Markdown and figure; returns the JSON summary."""
+    JSON, Markdown and figure; returns the JSON summary. `data_dir` is the real data folder
+    (with `config.data == "real"`)."""
     started = time.perf_counter()
     out.mkdir(parents=True, exist_ok=True)
 
     def say(message: str) -> None:
         log(f"[{time.perf_counter() - started:7.1f}s] {message}")
 
-    data = spec.load(config, say)
+    if (config.data == "real") != (data_dir is not None):
+        raise ConfigError(f"--data {config.data} with data folder {data_dir}")
+    pairs = frozenset(p for n in numbers for p in _il_pairs(spec.model(n), spec))
+    data = spec.load(config, DataRequest(data_dir=data_dir, pairs=pairs), say)
     results = {n: _train_model(spec.model(n), spec, config, data, out, say) for n in numbers}
     splits = list(data.validation)
     summary = {
         "table": spec.name,
         "models": list(numbers),
         "seeds": config.train.seeds,
+        "data": config.data if data_dir is None else f"real ({data_dir})",
         "results": {str(n): r for n, r in results.items()},
         "paper": {str(n): v for n, v in spec.paper.items()},
         "notes": data.notes,
@@ -439,6 +477,8 @@ class Command:
     """A table's command line: the config's flags (no prefix) and what to run."""
 
     config: Annotated[TableConfig, tyro.conf.arg(name="")] = TableConfig()
+    data_dir: Path | None = None
+    """The real data folder of `--data real` (default `$LRXR_DATA_DIR`, else ../shared/data)."""
     models: str | None = None
     """Comma-separated model numbers (default: all); an RL model's IL branch is added."""
     seeds: int | None = None
@@ -446,6 +486,9 @@ class Command:
     fast: bool = False
     """A smoke run of the whole table: a tiny world, model and schedule (the defaults the
     other flags start from)."""
+    paper: bool = False
+    """The paper's settings on real data (`paper_config`; the defaults the other flags start
+    from): image features, GloVe-300, the paper-size follower, 100,000 IL + 20,000 RL."""
     out: Path | None = None
     """The output folder (default `runs/<table>[-fast]`); an interrupted table resumes there:
     finished models are read back, the others continue from their last checkpoint."""
@@ -454,11 +497,14 @@ class Command:
 def main(spec: TableSpec, argv: Sequence[str] | None, *, description: str) -> int:
     """Parses a table's command line, runs it and prints its Markdown table."""
     args = list(sys.argv[1:] if argv is None else argv)
-    fast = "--fast" in args
+    fast, paper = "--fast" in args, "--paper" in args
+    if fast and paper:
+        usage_error("--fast and --paper are two presets; choose one")
+    default = fast_config() if fast else paper_config() if paper else TableConfig()
     command = cli(
         Command,
         args,
-        default=Command(config=fast_config() if fast else TableConfig()),
+        default=Command(config=default),
         description=description,
         prog=f"python -m experiments.{spec.name}",
     )
@@ -469,12 +515,21 @@ def main(spec: TableSpec, argv: Sequence[str] | None, *, description: str) -> in
         config = dataclasses.replace(
             config, train=dataclasses.replace(config.train, seeds=command.seeds)
         )
-    out = command.out or Path("runs") / f"{spec.name}{'-fast' if command.fast else ''}"
+    preset = "-fast" if command.fast else "-paper" if command.paper else ""
+    real = "-real" if config.data == "real" else ""
+    out = command.out or Path("runs") / f"{spec.name}{real}{preset}"
+    data_dir = None
+    if config.data == "real":
+        data_dir = command.data_dir or find_data_dir()
+        if data_dir is None:
+            usage_error(f"--data-dir: {NO_DATA_MESSAGE}")
     try:
         numbers = parse_models(spec, command.models)
         writable_dir(out)
-        summary = run_table(spec, config, numbers, out, log=lambda m: print(m, flush=True))
-    except ConfigError as err:
+        summary = run_table(
+            spec, config, numbers, out, data_dir=data_dir, log=lambda m: print(m, flush=True)
+        )
+    except (ConfigError, DataError, FeatureError, GraphError) as err:
         usage_error(str(err))
     print()
     print((out / f"{spec.name}.md").read_text())

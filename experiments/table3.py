@@ -1,30 +1,36 @@
-"""The paper's Tables 3 and 4 on the synthetic world: which training pairs help, which RL reward.
+"""The paper's Tables 3 and 4: which training pairs help, which RL reward.
 
-    python -m experiments.table3 [--models 7,13,17] [--seeds 3] [--fast] [--out DIR]
+    python -m experiments.table3 [--models 7,13,17] [--seeds 3] [--fast | --paper] [--out DIR]
+                                 [--data real --data-dir DIR]
                                  [--train.il.iterations 800 --policy.hidden 128 ...]
 
-Models #7 to #13 are trained by imitation learning (student forcing) on the synthetic world's
-Landmark-RxR-style pairs: sub pairs (sub-instruction, sub-path), synthesized pairs (consecutive
-sub pairs concatenated) and complete pairs, alone and in every combination. Models #14 to #18
-continue #13's IL phase (trained once per seed, then branched) with REINFORCE on one reward each:
-nDTW (#14), SR (#15), nDTW + SR (#16, the fidelity reward), the soft focal reward (#17) and the
-hard focal reward (#18). Every model is trained with `--seeds` seeds as one vmapped program and
-evaluated on val_seen and val_unseen: nDTW, SDTW and SR (Table 3's layout) and the
-re-initialization metrics SA, SSA and LN, as a count and a share of the landmarks (Table 4's).
+Models #7 to #13 are trained by imitation learning (student forcing) on Landmark-RxR pairs: sub
+pairs (sub-instruction, sub-path), synthesized pairs (consecutive sub pairs concatenated) and
+complete pairs, alone and in every combination (#7 sub, #8 syn, #9 co, #10 sub + syn, #11 sub +
+co, #12 syn + co, #13 sub + syn + co). Models #14 to #18 continue #13's IL phase (trained once
+per seed, then branched) with REINFORCE on one reward each: nDTW (#14), SR (#15), nDTW + SR (#16,
+the fidelity reward), the soft focal reward (#17) and the hard focal reward (#18). Every model is
+trained with `--seeds` seeds as one vmapped program and evaluated on val_seen and val_unseen:
+nDTW, SDTW and SR (Table 3's layout) and the re-initialization metrics SA, SSA and LN, as a
+count and a share of the landmarks (Table 4's). `PAPER` is every published cell of both tables
+(`lrxr.paper`).
 
-The row numbers and contents follow issue 11's reading of the paper (#7 sub, #8 syn, #9 co,
-#10 sub + syn, #11 sub + co, #12 syn + co, #13 sub + syn + co). The paper's published numbers for
-these rows are not available to this project (no copy of the paper's tables is reachable from
-its machines), so their columns read "n/a"; `PAPER` is where they go.
+On the synthetic world (the default) the pairs and validation splits are its Landmark-RxR-style
+files. On real data (`--data real`) they are `LandmarkRxR/LandmarkRxR_<split>.json`: its train
+split gives the three kinds of pairs (co: its complete, en-RxR instructions) and its val_seen /
+val_unseen splits are scored with both layouts. Landmark-RxR annotates en-RxR, so the standard
+metrics are en-RxR val's on the instructions Landmark-RxR annotates (Table 3) and the
+re-initialization metrics those of its sub-paths (Table 4).
 """
 
 from __future__ import annotations
 
 import sys
 
-from experiments.paper_tables import PaperModel, TableData, TableSpec, main, table_data
-from experiments.quickstart import open_world
+from experiments.paper_tables import DataRequest, PaperModel, TableConfig, TableSpec, main
 from lrxr.data import complete_pairs, load_landmark_rxr, sub_pairs, synthesized_pairs
+from lrxr.experiment_data import ExperimentData, RealFiles, assemble, open_real, open_world
+from lrxr.paper import published
 
 __all__ = ["MODELS", "PAPER", "TABLE", "load"]
 
@@ -42,31 +48,57 @@ MODELS = (
     *(PaperModel(n, pairs) for n, pairs in IL_MODELS.items()),
     *(PaperModel(n, IL_MODELS[13], reward=r, branch=13) for n, r in RL_REWARDS.items()),
 )
-PAPER: dict[int, dict[str, dict[str, float]]] = {}  # not available here: see the docstring
+PAPER = {
+    n: {s: {**row[s], **published("table4")[n][s]} for s in row}
+    for n, row in published("table3").items()
+}
+SPLITS = ("train", "val_seen", "val_unseen")
+PURPOSE = {
+    "train": "Landmark-RxR train: the sub, syn and co pairs",
+    "val_seen": "Landmark-RxR val_seen: Tables 3 and 4's validation",
+    "val_unseen": "Landmark-RxR val_unseen: Tables 3 and 4's validation",
+}
 
 
-def load(config, log) -> TableData:
-    """The world's Landmark-RxR-style splits as the three kinds of training pairs and the two
-    validation splits (with sub-paths, so re-initialization is scored too)."""
-    _, files, graphs, features = open_world(config.world, log)
-    splits = {
-        s: load_landmark_rxr(files.landmark_rxr(s), graphs)
-        for s in ("train", "val_seen", "val_unseen")
-    }
+def load(config: TableConfig, request: DataRequest, log) -> ExperimentData:
+    """Landmark-RxR train as the three kinds of training pairs and its two validation splits
+    (with sub-paths, so re-initialization is scored too)."""
+    if request.data_dir is None:
+        _, files, graphs, features = open_world(config.world, log)
+        splits = {s: load_landmark_rxr(files.landmark_rxr(s), graphs) for s in SPLITS}
+        notes = []
+        word_vectors = None
+    else:
+        files = RealFiles(request.data_dir, config.real)
+        real = open_real(files, {("landmark_rxr", s): PURPOSE[s] for s in SPLITS}, log)
+        graphs, features, notes = real.graphs, real.features, real.notes
+        splits = {s: real.episodes["landmark_rxr", s] for s in SPLITS}
+        word_vectors = files.glove if files.uses_glove() else None
     train = splits["train"]
     sources = {
         "sub": sub_pairs(train, graphs=graphs),
         "synthesized": synthesized_pairs(train, graphs=graphs),
         "complete": complete_pairs(train),
     }
-    validation = {"val_seen": splits["val_seen"], "val_unseen": splits["val_unseen"]}
-    instructions = [e.instruction for e in train]
-    return table_data(config, graphs, features, sources, validation, instructions, log)
+    return assemble(
+        graphs=graphs,
+        features=features,
+        sources=sources,
+        validation={s: splits[s] for s in SPLITS[1:]},
+        instructions=[e.instruction for e in train],
+        policy=config.policy,
+        angle_repeat=config.train.angle_repeat,
+        min_word_count=config.min_word_count,
+        token_cap=config.token_cap,
+        word_vectors=word_vectors,
+        notes=notes,
+        log=log,
+    )
 
 
 TABLE = TableSpec(
     name="table3",
-    title="Tables 3 and 4 on the synthetic world: training pairs (#7-#13) and RL rewards (#14-#18)",
+    title="Tables 3 and 4: training pairs (#7-#13) and RL rewards (#14-#18)",
     models=MODELS,
     layouts=(
         ("Table 3: standard metrics (%)", ("ndtw", "sdtw", "sr")),
