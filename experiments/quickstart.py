@@ -37,26 +37,17 @@ import tyro
 from lrxr import baselines, plots, sharding
 from lrxr.checkpoint import read_config
 from lrxr.config import ConfigError, cli, from_dict, usage_error, writable_dir
-from lrxr.data import (
-    PaddingBudget,
-    build_vocab,
-    complete_pairs,
-    load_landmark_rxr,
-    sub_pairs,
-    synthesized_pairs,
-)
-from lrxr.features import load_hdf5
-from lrxr.graphs import load_graphs
+from lrxr.data import complete_pairs, load_landmark_rxr, sub_pairs, synthesized_pairs
+from lrxr.experiment_data import DATA_FIELDS, assemble, open_world
+from lrxr.experiment_data import data_policy as _data_policy
 from lrxr.metrics_log import read_jsonl
 from lrxr.policy import PolicyConfig, count_parameters
-from lrxr.synthetic import WorldConfig, WorldFiles, default_world_dir, generate_world
+from lrxr.synthetic import WorldConfig
 from lrxr.tables import format_table
 from lrxr.training.loop import LoopConfig, TrainSetup, evaluate_split, make_train
 from lrxr.training.updates import ILConfig, RLConfig, TrainConfig
 
 TABLE_METRICS = ("sr", "ndtw", "sdtw", "spl", "sa", "ssa", "ln")
-# The `PolicyConfig` fields the data decides, at the values that mean "not set" (`data_policy`).
-DATA_FIELDS = {"vocab_size": 1, "feature_size": 1, "angle_size": 0}
 
 
 @dataclasses.dataclass(frozen=True)
@@ -123,21 +114,17 @@ class Command:
 
 
 def data_policy(config: QuickstartConfig, vocab_size: int, feature_size: int) -> PolicyConfig:
-    """`config.policy` with the sizes the data decides: the vocabulary, and the per-view features
-    `F` plus the `4 * train.angle_repeat` angle channels appended to them.
+    """`config.policy` with the sizes the data decides (`lrxr.experiment_data.data_policy`).
 
     Raises:
       ConfigError: one of them was set to another value (e.g. on the command line).
     """
-    angles = 4 * config.train.angle_repeat
-    sizes = {"vocab_size": vocab_size, "feature_size": feature_size + angles, "angle_size": angles}
-    for name, value in sizes.items():
-        given = getattr(config.policy, name)
-        if given not in (DATA_FIELDS[name], value):
-            raise ConfigError(
-                f"policy.{name} is set from the data ({value} here); leave it out (got {given})"
-            )
-    return dataclasses.replace(config.policy, **sizes)
+    return _data_policy(
+        config.policy,
+        vocab_size=vocab_size,
+        feature_size=feature_size,
+        angle_repeat=config.train.angle_repeat,
+    )
 
 
 def shuffled(episodes, seed: int):
@@ -160,16 +147,6 @@ def shuffled(episodes, seed: int):
                 episodes[target], instruction=d.instruction, sub_instructions=d.sub_instructions
             )
     return out
-
-
-def open_world(world: WorldConfig, log):
-    """`(root, WorldFiles, graphs, features)` of the synthetic world `world` (generated, or
-    reused from the cache)."""
-    root = generate_world(default_world_dir(world), world)
-    files = WorldFiles(root)
-    log(f"world: {root}")
-    graphs = load_graphs(files.connectivity_dir)
-    return root, files, graphs, load_hdf5(files.features, graphs)
 
 
 def load_world(config: QuickstartConfig, log):
@@ -242,28 +219,19 @@ def run(config: QuickstartConfig, out: Path, *, resume: bool = False, log=print)
         "synthesized": synthesized_pairs(train_eps, graphs=graphs),
         "complete": complete_pairs(train_eps),
     }
-    vocab = build_vocab([e.instruction for e in train_eps], min_count=config.min_word_count)
-    everything = [
-        e for group in (*sources.values(), splits["val_seen"], splits["val_unseen"]) for e in group
-    ]
-    budget = PaddingBudget.from_episodes(everything, vocab)
-    policy_config = data_policy(config, len(vocab.words), features.feature_size)
-    config = dataclasses.replace(config, policy=policy_config)  # config.json holds the real sizes
-    setup = TrainSetup(
+    data = assemble(
         graphs=graphs,
         features=features,
         sources=sources,
-        weights=dict(zip(("sub", "synthesized", "complete"), config.weights, strict=True)),
         validation={"val_seen": splits["val_seen"], "val_unseen": splits["val_unseen"]},
-        vocab=vocab,
-        budget=budget,
-        policy_config=policy_config,
+        instructions=[e.instruction for e in train_eps],
+        policy=config.policy,
+        angle_repeat=config.train.angle_repeat,
+        min_word_count=config.min_word_count,
+        log=say,
     )
-    say(
-        f"data: {', '.join(f'{k} {len(v)}' for k, v in sources.items())} training pairs; "
-        f"val_seen {len(splits['val_seen'])}, val_unseen {len(splits['val_unseen'])}; "
-        f"vocabulary {len(vocab.words)}; budget {budget}"
-    )
+    config = dataclasses.replace(config, policy=data.policy_config)  # config.json: real sizes
+    setup = data.setup(weights=dict(zip(sources, config.weights, strict=True)))
 
     train = make_train(config.train, setup, out, loop=config.loop, run_config=config)
     say(

@@ -32,12 +32,12 @@ import jax
 import tyro
 
 from lrxr import baselines, sharding
-from lrxr.data import PaddingBudget, build_vocab, load_fgr2r, load_r2r
+from lrxr.config import ConfigError
+from lrxr.data import DataError
 from lrxr.data.location import NO_DATA_MESSAGE, find_data_dir
 from lrxr.evaluate import evaluate_predictions, write_submission
 from lrxr.evaluation import evaluate_reinit
-from lrxr.features import geometric_features, load_visibility
-from lrxr.graphs import load_graphs
+from lrxr.experiment_data import RealDataConfig, RealFiles, RealSet, assemble, open_real
 from lrxr.policy import PolicyConfig, count_parameters
 from lrxr.tables import format_table
 from lrxr.training import ILConfig, LoopConfig, RLConfig, TrainConfig, TrainSetup, make_train
@@ -136,20 +136,32 @@ def fast_config() -> R2RConfig:
     )
 
 
-def _splits(data: Path, graphs, config: R2RConfig):
-    r2r = {
-        split: load_r2r(data / "R2R" / f"R2R_{split}.json", graphs)
-        for split in ("train", "val_seen", "val_unseen")
-    }
+R2R_SPLITS = {
+    "train": "the R2R training pairs",
+    "val_seen": "validation and evaluation",
+    "val_unseen": "validation and evaluation",
+    "test": "the test-server export",
+}
+FGR2R_SPLITS = {"val_seen": "re-initialization", "val_unseen": "re-initialization"}
+
+
+def _files(data: Path, config: R2RConfig) -> RealFiles:
+    """The real files, with geometric features (no images) and no GloVe."""
+    real = RealDataConfig(
+        features="geometric",
+        embeddings="random",
+        max_range=config.max_range,
+        line_of_sight=config.line_of_sight,
+    )
+    return RealFiles(data, real)
+
+
+def _splits(real: RealSet, config: R2RConfig):
+    r2r = {split: real.episodes["r2r", split] for split in R2R_SPLITS}
     fgr2r = {
-        split: [
-            e
-            for e in load_fgr2r(data / "FGR2R" / f"FGR2R_{split}.json", graphs)
-            if e.sub_paths is not None
-        ]
-        for split in ("val_seen", "val_unseen")
+        split: [e for e in real.episodes["fgr2r", split] if e.sub_paths is not None]
+        for split in FGR2R_SPLITS
     }
-    r2r["test"] = load_r2r(data / "R2R" / "R2R_test.json", graphs)
     r2r["train"] = r2r["train"][: config.max_train_episodes]
     for split in ("val_seen", "val_unseen", "test"):
         r2r[split] = _first_paths(r2r[split], config.max_eval_paths)
@@ -244,7 +256,7 @@ def export(setup: TrainSetup, config: R2RConfig, data: Path, out: Path, evaluate
     out.mkdir(parents=True, exist_ok=True)
     report = {}
     for split, (episodes, result) in evaluated.items():
-        reference = data / "R2R" / f"R2R_{split}.json"
+        reference = _files(data, config).r2r(split)
         if config.max_eval_paths is not None:  # the evaluated paths, as their own split file
             paths = json.loads(reference.read_text())[: config.max_eval_paths]
             reference = out / f"R2R_{split}.json"
@@ -252,7 +264,7 @@ def export(setup: TrainSetup, config: R2RConfig, data: Path, out: Path, evaluate
         path = out / f"submit_{split}.json"
         count = write_submission(path, result, episodes, setup.graphs)
         checked = evaluate_predictions(
-            path, reference, data / "connectivity", threshold=config.train.threshold
+            path, reference, _files(data, config).connectivity, threshold=config.train.threshold
         )
         entry = {"file": str(path), "instructions": count, "errors": len(checked.errors)}
         if split != "test":
@@ -275,36 +287,28 @@ def run(
     def say(message: str) -> None:
         log(f"[{time.perf_counter() - started:7.1f}s] {message}")
 
-    graphs = load_graphs(data / "connectivity")
-    visible = load_visibility(data / "connectivity", graphs) if config.line_of_sight else None
-    features = geometric_features(graphs, max_range=config.max_range, visible=visible)
-    r2r, fgr2r = _splits(data, graphs, config)
-    vocab = build_vocab([e.instruction for e in r2r["train"]], min_count=config.min_word_count)
-    # The test split shares the budget (its instructions are capped at `token_cap` tokens).
-    everything = [e for group in (*r2r.values(), *fgr2r.values()) for e in group]
-    budget = PaddingBudget.from_episodes(everything, vocab, token_cap=config.token_cap)
-    angles = 4 * config.train.angle_repeat
-    policy_config = dataclasses.replace(
-        config.policy,
-        vocab_size=len(vocab.words),
-        feature_size=features.feature_size + angles,
-        angle_size=angles,
-    )
-    setup = TrainSetup(
+    needed = {("r2r", s): f"R2R {s}: {why}" for s, why in R2R_SPLITS.items()}
+    needed.update({("fgr2r", s): f"FG-R2R {s}: {why}" for s, why in FGR2R_SPLITS.items()})
+    real = open_real(_files(data, config), needed, say)
+    graphs, features = real.graphs, real.features
+    r2r, fgr2r = _splits(real, config)
+    # The test split and FG-R2R share the budget (instructions capped at `token_cap` tokens).
+    data_set = assemble(
         graphs=graphs,
         features=features,
         sources={"r2r": r2r["train"]},
-        weights=None,
         validation={s: r2r[s] for s in ("val_seen", "val_unseen")},
-        vocab=vocab,
-        budget=budget,
-        policy_config=policy_config,
+        instructions=[e.instruction for e in r2r["train"]],
+        policy=config.policy,
+        angle_repeat=config.train.angle_repeat,
+        min_word_count=config.min_word_count,
+        token_cap=config.token_cap,
+        also_budget=[e for group in (r2r["test"], *fgr2r.values()) for e in group],
+        log=say,
     )
-    say(
-        f"data: R2R train {len(r2r['train'])}, val_seen {len(r2r['val_seen'])}, val_unseen "
-        f"{len(r2r['val_unseen'])}; FG-R2R val_seen {len(fgr2r['val_seen'])}, val_unseen "
-        f"{len(fgr2r['val_unseen'])}; vocabulary {len(vocab.words)}; {budget}"
-    )
+    say(f"data: FG-R2R val_seen {len(fgr2r['val_seen'])}, val_unseen {len(fgr2r['val_unseen'])}")
+    setup = data_set.setup()
+    vocab, budget = data_set.vocab, data_set.budget
     trainer = make_train(config.train, setup, out, loop=config.loop, run_config=config)
     say(
         f"model: {count_parameters(trainer.initial_params):,} parameters; IL "
@@ -399,14 +403,18 @@ def main(argv=None) -> int:
     stamp = time.strftime("%Y%m%d-%H%M%S")
     out = known.out or Path("runs") / f"r2r-{'fast-' if known.fast else ''}{stamp}"
     results_dir = known.results or out
-    results = run(
-        config,
-        data,
-        out,
-        resume=known.resume,
-        export_dir=known.export,
-        log=lambda m: print(m, flush=True),
-    )
+    try:
+        results = run(
+            config,
+            data,
+            out,
+            resume=known.resume,
+            export_dir=known.export,
+            log=lambda m: print(m, flush=True),
+        )
+    except (ConfigError, DataError) as err:
+        print(f"experiments.r2r: {err}", file=sys.stderr)
+        return 2
     if not sharding.is_writer():  # one writer in a distributed run (`--loop.distributed`)
         return 0
     results_dir.mkdir(parents=True, exist_ok=True)

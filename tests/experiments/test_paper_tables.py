@@ -8,8 +8,8 @@ import math
 import pytest
 
 from experiments import table2, table3
-from experiments.paper_tables import parse_models
 from lrxr.config import ConfigError
+from lrxr.paper.tables import parse_models
 
 TABLE3_METRICS = ("ndtw", "sdtw", "sr", "sa", "ssa", "ln", "ln_rate")
 

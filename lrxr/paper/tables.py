@@ -1,5 +1,5 @@
-"""The paper's tables as runs of named models: what `experiments.table2` and `experiments.table3`
-share.
+"""The paper's tables as runs of named models: the runner behind `experiments.table2` and
+`experiments.table3`.
 
 A table is a list of `PaperModel`s (the paper's numbered rows: which training pairs, which RL
 reward, whose IL phase an RL row continues) and a `TableConfig` (data, model, schedule, seeds).

@@ -1,0 +1,113 @@
+"""`table2` / `table3 --data real --fast` end to end on a tiny data set in the real formats
+(`tests/real_fixture.py`), and the one-line errors for missing files."""
+
+from __future__ import annotations
+
+import json
+import math
+
+import pytest
+from real_fixture import write_real_dataset
+
+from experiments import table2, table3
+from lrxr.config import ConfigError
+from lrxr.experiment_data import RealDataConfig
+from lrxr.paper.tables import DataRequest, fast_config
+
+FLAGS = ["--fast", "--seeds", "1", "--data", "real", "--real.features", "image"]
+GLOVE = ["--real.embeddings", "glove", "--policy.word-dim", "300"]
+
+
+@pytest.fixture(scope="module")
+def real_dir(data_dir, tmp_path_factory):
+    return write_real_dataset(data_dir, tmp_path_factory.mktemp("real"))
+
+
+def _check(out, name, numbers, metrics):
+    saved = json.loads((out / f"{name}.json").read_text())
+    assert [int(n) for n in saved["results"]] == list(numbers)
+    for number, result in saved["results"].items():
+        for split in ("val_seen", "val_unseen"):
+            for metric in metrics:
+                value = result["splits"][split]["mean"][metric]
+                assert math.isfinite(value), (number, split, metric)
+    markdown = (out / f"{name}.md").read_text()
+    assert "n/a" not in markdown  # every paper cell is filled
+    assert (out / f"{name}.png").stat().st_size > 10_000
+    return saved, markdown
+
+
+def test_table3_real_fast_trains_evaluates_and_writes(real_dir, tmp_path):
+    out = tmp_path / "table3"
+    args = [*FLAGS, *GLOVE, "--data-dir", str(real_dir), "--models", "17", "--out", str(out)]
+    assert table3.main(table3.TABLE, args, description="") == 0
+    metrics = ("ndtw", "sdtw", "sr", "sa", "ssa", "ln", "ln_rate")
+    saved, markdown = _check(out, "table3", (13, 17), metrics)
+    assert saved["results"]["17"]["step"] > saved["results"]["13"]["step"]  # RL after #13's IL
+    assert "| #17 " in markdown and "57.6" in markdown  # #17's published val_unseen SA
+    assert any("image features from ResNet-152-imagenet.tsv" in n for n in saved["notes"])
+    assert any("word embeddings from glove.6B.300d.txt" in n for n in saved["notes"])
+
+
+def test_table2_real_fast_reads_rxr_english_only(real_dir, tmp_path):
+    out = tmp_path / "table2"
+    args = [*FLAGS, "--real.embeddings", "random", "--data-dir", str(real_dir), "--models", "5"]
+    args += ["--out", str(out)]
+    assert table2.main(table2.TABLE, args, description="") == 0
+    saved, markdown = _check(out, "table2", (5,), ("ndtw", "sdtw", "sr"))
+    assert "| #5  | R2R + sub + co " in markdown
+    # 27 R2R train instructions as guide records, every third one Hindi.
+    assert (
+        "rxr_train_guide.jsonl.gz: 18 English records kept, 9 other-language records dropped"
+        in (saved["notes"])
+    )
+
+
+def _without(real_dir, tmp_path, *missing):
+    """A data folder with every folder of `real_dir` but `missing`."""
+    for folder in real_dir.iterdir():
+        if folder.name not in missing:
+            (tmp_path / folder.name).symlink_to(folder)
+    return tmp_path
+
+
+def test_a_missing_file_is_one_error_naming_it_before_loading(real_dir, tmp_path, capsys):
+    data = _without(real_dir, tmp_path, "RxR", "features", "glove")
+    with pytest.raises(SystemExit) as info:
+        table2.main(
+            table2.TABLE,
+            [
+                "--fast",
+                "--data",
+                "real",
+                "--data-dir",
+                str(data),
+                "--models",
+                "3",
+                "--out",
+                str(tmp_path / "o"),
+            ],
+            description="",
+        )
+    assert info.value.code == 2
+    err = capsys.readouterr().err
+    assert err.count("\n") == 1
+    assert f"{data}/RxR/rxr_train_guide.jsonl.gz (en-RxR train guide annotations" in err
+    # The paper preset requires the image features and GloVe; #1 needs only R2R.
+    with pytest.raises(SystemExit):
+        table2.main(
+            table2.TABLE,
+            ["--paper", "--data-dir", str(data), "--models", "1", "--out", str(tmp_path / "p")],
+            description="",
+        )
+    err = capsys.readouterr().err
+    assert "ResNet-152-imagenet.tsv (the image features, 36 x 2048 per viewpoint)" in err
+    assert "glove.6B.300d.txt (the GloVe-300 word vectors of the embedding)" in err
+    config = fast_config()
+    request = DataRequest(data_dir=data, pairs=frozenset({"r2r"}))
+    loaded = table2.load(config, request, log=lambda message: None)
+    assert list(loaded.sources) == ["r2r"] and loaded.embeddings is None
+    assert loaded.features.feature_size == 10  # geometric features: no image file here
+    bad = RealDataConfig(landmark_fields=("sub_paths",))
+    with pytest.raises(ConfigError, match="expected documented=found"):
+        bad.field_map()
