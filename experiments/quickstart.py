@@ -38,14 +38,15 @@ from lrxr import baselines, plots, sharding
 from lrxr.checkpoint import read_config
 from lrxr.config import ConfigError, cli, from_dict, usage_error, writable_dir
 from lrxr.data import complete_pairs, load_landmark_rxr, sub_pairs, synthesized_pairs
-from lrxr.experiment_data import DATA_FIELDS, assemble, open_world
+from lrxr.experiment_data import assemble, open_world
 from lrxr.experiment_data import data_policy as _data_policy
 from lrxr.metrics_log import read_jsonl
 from lrxr.policy import PolicyConfig, count_parameters
+from lrxr.presets import CPU_POLICY, CPU_TRAIN, CPU_WORLD
 from lrxr.synthetic import WorldConfig
 from lrxr.tables import format_table
 from lrxr.training.loop import LoopConfig, TrainSetup, evaluate_split, make_train
-from lrxr.training.updates import ILConfig, RLConfig, TrainConfig
+from lrxr.training.updates import ILConfig, TrainConfig
 
 TABLE_METRICS = ("sr", "ndtw", "sdtw", "spl", "sa", "ssa", "ln")
 
@@ -54,24 +55,11 @@ TABLE_METRICS = ("sr", "ndtw", "sdtw", "spl", "sa", "ssa", "ln")
 class QuickstartConfig:
     """Everything one quickstart run depends on (saved as its `config.json`)."""
 
-    # More training houses than the world's default, so the agent generalises to new houses.
-    world: WorldConfig = WorldConfig(train_houses=40, train_instructions=5000)
-    policy: PolicyConfig = PolicyConfig(
-        word_dim=64, hidden=128, visual_hidden=64, dropout=0.2, **DATA_FIELDS
-    )
+    world: WorldConfig = CPU_WORLD
+    policy: PolicyConfig = CPU_POLICY
     """The follower: the paper's architecture at CPU-sized widths. `vocab_size`, `feature_size`
     and `angle_size` are filled from the data (vocabulary, features, `train.angle_repeat`)."""
-    # RL keeps half the IL loss and a lower learning rate: with a few hundred updates of pure
-    # REINFORCE (the paper's il_weight 0) the SR of this small model drops instead of rising.
-    train: TrainConfig = TrainConfig(
-        batch_size=64,
-        learning_rate=1.5e-3,
-        max_steps=14,
-        chunk=25,
-        angle_repeat=8,
-        il=ILConfig(iterations=1000, forcing="student"),
-        rl=RLConfig(iterations=400, reward="focal_soft", learning_rate=2e-4, il_weight=0.5),
-    )
+    train: TrainConfig = CPU_TRAIN
     loop: LoopConfig = LoopConfig(eval_every=500, best_metric="val_unseen/sr", eval_batch_size=100)
     weights: tuple[float, float, float] = (1.0, 1.0, 1.0)  # sub, synthesized, complete
     min_word_count: int = 2

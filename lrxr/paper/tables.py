@@ -47,6 +47,7 @@ from lrxr.experiment_data import DATA_FIELDS, ExperimentData, RealDataConfig
 from lrxr.features import FeatureError
 from lrxr.graphs import GraphError
 from lrxr.policy import PolicyConfig, count_parameters
+from lrxr.presets import CPU_POLICY, CPU_TRAIN, CPU_WORLD
 from lrxr.synthetic import WorldConfig
 from lrxr.tables import format_table
 from lrxr.training.loop import LoopConfig, TrainSetup, initial_runner, make_train
@@ -77,24 +78,17 @@ class TableConfig:
     data: Literal["synthetic", "real"] = "synthetic"
     """The synthetic world (`world`) or the real files under `--data-dir` (`real`)."""
     # The quickstart's world: 40 training houses, so that unseen houses can be generalised to.
-    world: WorldConfig = WorldConfig(train_houses=40, train_instructions=5000)
+    world: WorldConfig = CPU_WORLD
     real: RealDataConfig = RealDataConfig()
-    # The quickstart's follower (the paper's architecture at CPU widths); `vocab_size`,
-    # `feature_size` and `angle_size` come from the data.
-    policy: PolicyConfig = PolicyConfig(
-        word_dim=64, hidden=128, visual_hidden=64, dropout=0.2, **DATA_FIELDS
-    )
+    # The quickstart's follower; `vocab_size`, `feature_size`, `angle_size` come from the data.
+    policy: PolicyConfig = CPU_POLICY
     # The quickstart's optimisation at a schedule that fits the 2-hour budget of Tables 3 + 4
     # with 3 seeds on a 2-core CPU (see the README's paper-tables section).
-    train: TrainConfig = TrainConfig(
+    train: TrainConfig = dataclasses.replace(
+        CPU_TRAIN,
         seeds=3,
-        batch_size=64,
-        learning_rate=1.5e-3,
-        max_steps=14,
-        chunk=25,
-        angle_repeat=8,
-        il=ILConfig(iterations=400, forcing="student"),
-        rl=RLConfig(iterations=200, reward="focal_soft", learning_rate=2e-4, il_weight=0.5),
+        il=dataclasses.replace(CPU_TRAIN.il, iterations=400),
+        rl=dataclasses.replace(CPU_TRAIN.rl, iterations=200),
     )
     # Validation only at phase ends (the results), checkpoints every 200 updates (resume).
     loop: LoopConfig = LoopConfig(
