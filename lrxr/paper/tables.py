@@ -8,6 +8,7 @@ The data is the synthetic world (`--data synthetic`, the default) or the real fi
 `lrxr.experiment_data`; only the files the chosen models need are read, and a missing one is
 one error naming it and what it is for, before anything trains. `--paper` is the paper's
 settings on real data (`paper_config`).
+
 `run_table` trains each requested model with `TrainConfig.seeds` seeds as one vmapped program
 (`lrxr.training.updates.run_seeds_chunk`), scores the `S` parameter sets of its last
 validation in one rollout per batch, and writes
@@ -17,9 +18,9 @@ validation in one rollout per batch, and writes
     <out>/<table>.md         the paper's layout, ours beside the paper's published numbers
     <out>/<table>.png        the val_unseen metrics per model, bars with the spread over seeds
 
-Every model trains on one device-side training set holding all of the table's pairs, its own
-pairs weighted 1 and the others 0: the same shapes for every row, so the IL rows share one
-compiled program. RL rows start from the IL-phase end of the row they branch from (trained once
+Every model trains on one device-side training set holding the pairs of all the chosen models,
+its own pairs weighted 1 and the others 0: the same shapes for every row, so the IL rows share
+one compiled program. RL rows start from the IL-phase end of the row they branch from (trained once
 per seed, then branched), continuing its optimizer state and learning-rate schedule exactly as
 one IL-then-RL run would. An interrupted table resumes: a finished model's `result.json` is read
 back (if its config matches), an unfinished one resumes from its latest checkpoint.
@@ -157,7 +158,7 @@ class PaperModel:
 
     Attributes:
       number: the paper's model number (`#7`).
-      pairs: the training sources it mixes (keys of `TableData.sources`), equally weighted.
+      pairs: the training sources it mixes (keys of `ExperimentData.sources`), equally weighted.
       reward: the RL reward (`lrxr.training.updates.RLConfig.reward`); None: IL only.
       branch: the IL-only model whose IL phase this RL model continues (its `pairs` are used).
     """
