@@ -38,6 +38,7 @@ from lrxr import baselines, plots, sharding
 from lrxr.checkpoint import read_config
 from lrxr.config import ConfigError, cli, from_dict, usage_error, writable_dir
 from lrxr.data import complete_pairs, load_landmark_rxr, sub_pairs, synthesized_pairs
+from lrxr.experiment_data import DATA_FIELDS as DATA_FIELDS  # what `data_policy` fills
 from lrxr.experiment_data import assemble, open_world
 from lrxr.experiment_data import data_policy as _data_policy
 from lrxr.metrics_log import read_jsonl

@@ -14,21 +14,28 @@ loaders that read them for an experiment.
 
 `require` checks that every file a run needs exists before anything is loaded: the missing ones
 are one `ConfigError` line naming each file and what it is for. A file that exists but is
-malformed raises the loader's one-line `DataError` / `FeatureError` (file, record, field), still
-before training starts.
+malformed is one `ConfigError` line too: the loader's message (file, record, field) and what the
+file is for, still before training starts.
 """
 
 from __future__ import annotations
 
+import contextlib
 import dataclasses
-from collections.abc import Callable, Mapping
+from collections.abc import Callable, Iterator, Mapping
 from pathlib import Path
 from typing import Any, Literal
 
 from lrxr.config import ConfigError
-from lrxr.data import EN_RXR, Episode, load_fgr2r, load_landmark_rxr, load_r2r, load_rxr
-from lrxr.features import geometric_features, load_hdf5, load_tsv, load_visibility
-from lrxr.graphs import load_graphs
+from lrxr.data import EN_RXR, DataError, Episode, load_fgr2r, load_landmark_rxr, load_r2r, load_rxr
+from lrxr.features import (
+    FeatureError,
+    geometric_features,
+    load_hdf5,
+    load_tsv,
+    load_visibility,
+)
+from lrxr.graphs import GraphError, load_graphs
 
 __all__ = [
     "RealDataConfig",
@@ -192,8 +199,8 @@ def open_real(
     keeps its English records (`en_rxr`), Landmark-RxR renames `config.landmark_fields`.
 
     Raises:
-      ConfigError: one line naming every missing file and what it is for.
-      DataError, FeatureError, GraphError: a malformed file (file, record, field).
+      ConfigError: one line naming every missing file and what it is for, or the first
+        malformed one (the loader's file / record / field message and what it is for).
     """
     unknown = sorted({kind for kind, _ in needed} - set(KINDS))
     if unknown:
@@ -202,16 +209,30 @@ def open_real(
     require({**files.shared_inputs(), **{paths[key]: why for key, why in needed.items()}})
     fields = files.config.field_map()
     log(f"data: {files.root}")
-    graphs = load_graphs(files.connectivity)
-    features, note = load_features(files, graphs, log)
+    shared = files.shared_inputs()
+    with _purpose(shared[files.connectivity]):
+        graphs = load_graphs(files.connectivity)
+    with _purpose(shared.get(files.features, "geometric features")):
+        features, note = load_features(files, graphs, log)
     notes = [note]
     episodes = {}
     for (kind, split), path in paths.items():
-        if kind == "rxr":
-            episodes[kind, split], dropped = en_rxr(path, graphs)
-            notes.append(dropped)
-        elif kind == "landmark_rxr":
-            episodes[kind, split] = load_landmark_rxr(path, graphs, fields=fields or None)
-        else:
-            episodes[kind, split] = {"r2r": load_r2r, "fgr2r": load_fgr2r}[kind](path, graphs)
+        with _purpose(needed[kind, split]):
+            if kind == "rxr":
+                episodes[kind, split], dropped = en_rxr(path, graphs)
+                notes.append(dropped)
+            elif kind == "landmark_rxr":
+                episodes[kind, split] = load_landmark_rxr(path, graphs, fields=fields or None)
+            else:
+                episodes[kind, split] = {"r2r": load_r2r, "fgr2r": load_fgr2r}[kind](path, graphs)
     return RealSet(graphs=graphs, features=features, episodes=episodes, notes=notes)
+
+
+@contextlib.contextmanager
+def _purpose(why: str) -> Iterator[None]:
+    """Re-raises a malformed file's one-line error as a `ConfigError` that adds what the file
+    is for."""
+    try:
+        yield
+    except (DataError, FeatureError, GraphError) as error:
+        raise ConfigError(f"{error} (in {why})") from None

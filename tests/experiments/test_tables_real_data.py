@@ -3,6 +3,7 @@
 
 from __future__ import annotations
 
+import dataclasses
 import json
 import math
 
@@ -39,12 +40,11 @@ def _check(out, name, numbers, metrics):
 
 def test_table3_real_fast_trains_evaluates_and_writes(real_dir, tmp_path):
     out = tmp_path / "table3"
-    args = [*FLAGS, *GLOVE, "--data-dir", str(real_dir), "--models", "17", "--out", str(out)]
+    args = [*FLAGS, *GLOVE, "--data-dir", str(real_dir), "--models", "7", "--out", str(out)]
     assert table3.main(table3.TABLE, args, description="") == 0
     metrics = ("ndtw", "sdtw", "sr", "sa", "ssa", "ln", "ln_rate")
-    saved, markdown = _check(out, "table3", (13, 17), metrics)
-    assert saved["results"]["17"]["step"] > saved["results"]["13"]["step"]  # RL after #13's IL
-    assert "| #17 " in markdown and "57.6" in markdown  # #17's published val_unseen SA
+    saved, markdown = _check(out, "table3", (7,), metrics)  # RL rows: test_paper_tables.py
+    assert "| #7  | sub " in markdown and "49.4" in markdown  # #7's published val_unseen SA
     assert any("image features from ResNet-152-imagenet.tsv" in n for n in saved["notes"])
     assert any("word embeddings from glove.6B.300d.txt" in n for n in saved["notes"])
 
@@ -111,3 +111,21 @@ def test_a_missing_file_is_one_error_naming_it_before_loading(real_dir, tmp_path
     bad = RealDataConfig(landmark_fields=("sub_paths",))
     with pytest.raises(ConfigError, match="expected documented=found"):
         bad.field_map()
+
+
+def test_a_malformed_file_is_one_error_naming_record_field_and_purpose(real_dir, tmp_path):
+    data = _without(real_dir, tmp_path, "LandmarkRxR")
+    records = json.loads((real_dir / "LandmarkRxR" / "LandmarkRxR_train.json").read_text())
+    del records[1]["sub_paths"]
+    (data / "LandmarkRxR").mkdir()
+    (data / "LandmarkRxR" / "LandmarkRxR_train.json").write_text(json.dumps(records))
+    request = DataRequest(data_dir=data, pairs=frozenset({"sub"}))
+    config = dataclasses.replace(fast_config(), real=RealDataConfig(embeddings="random"))
+    with pytest.raises(ConfigError) as info:
+        table2.load(config, request, log=lambda message: None)
+    message = str(info.value)
+    assert "\n" not in message
+    assert f"LandmarkRxR_train.json: record {records[1]['instruction_id']}: field 'sub_paths'" in (
+        message
+    )
+    assert message.endswith("(in Landmark-RxR train: the sub pairs of #2, #5, #6)")
