@@ -8,7 +8,16 @@ from pathlib import Path
 
 import pytest
 
-from lrxr.data import load_fgr2r, load_r2r, sub_pairs, synthesized_pairs, tiling_problem
+from lrxr.data import (
+    PaddingBudget,
+    build_vocab,
+    load_fgr2r,
+    load_r2r,
+    make_batch,
+    sub_pairs,
+    synthesized_pairs,
+    tiling_problem,
+)
 from lrxr.data.validation import validate_episodes
 from lrxr.graphs import load_graphs
 
@@ -134,6 +143,11 @@ def test_test_split_without_chunk_view_keeps_sub_instructions(graphs, tmp_path):
     assert first.sub_instructions == ("walk past the sofa", "turn left", "stop at the door")
     assert all(e.sub_paths is None for e in episodes)
     assert sub_pairs(episodes, graphs=graphs) == []  # no sub-paths, no sub pairs
+    # Batched like R2R test episodes: the complete instruction, one landmark (the start).
+    vocab = build_vocab([e.instruction for e in episodes], min_count=1)
+    batch = make_batch(episodes, graphs, vocab, PaddingBudget.from_episodes(episodes, vocab))
+    assert batch.landmark_count.tolist() == [1] * len(episodes)
+    assert batch.token_length[0] == len(vocab.encode_ids(first.instruction))
 
 
 def test_a_record_with_chunk_view_is_still_checked(graphs, tmp_path):
