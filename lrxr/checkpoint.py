@@ -6,7 +6,8 @@ a `<step>.orbax-checkpoint-tmp-*` folder, which the next manager on the folder r
 `best_metric` (its `LatestN` / `BestN` preservation policies, which replace the deprecated
 `max_to_keep`; `best_fn` / `best_mode` rank them; a checkpoint saved without the metric is never
 the best). Saves are synchronous, so a save has finished, or failed, when `Checkpointer.save`
-returns. This module adds four things:
+returns; a failed write (a full disk, an unwritable folder) is a `lrxr.faults.WriteFault` naming
+the step, and the folder keeps every step saved before it. This module adds four things:
 
 - `config.json` beside the step folders (the brax habit): the run's config dataclass as
   `dataclasses.asdict`, so a folder of checkpoints says how it was made (`read_config`).
@@ -42,6 +43,7 @@ import numpy as np
 import orbax.checkpoint as ocp
 from orbax.checkpoint import checkpoint_managers
 
+from lrxr import faults
 from lrxr.checkpoint_tree import (
     CheckpointCorruptError,
     TemplateMismatchError,
@@ -88,12 +90,15 @@ class Restored(NamedTuple):
     metrics: dict[str, Any]
 
 
-class _HideUnrankedSaves(logging.Filter):
-    """Drops orbax's warning for a save without the ranking metric: most saves of a training run
-    carry none (only validation steps do), which `BestN` handles as intended."""
+class _QuietSave(logging.Filter):
+    """Drops two of orbax's log records during a save: the warning for a save without the
+    ranking metric (most saves of a training run carry none, only validation steps do, which
+    `BestN` handles as intended), and the traceback its writer threads log before the save
+    raises their error (a `WriteFault` then says it in one line)."""
 
     def filter(self, record: logging.LogRecord) -> bool:
-        return "did not provide metrics" not in record.getMessage()
+        message = record.getMessage()
+        return "did not provide metrics" not in message and "raised an exception" not in message
 
 
 _ABSL_LOGGER = logging.getLogger("absl")  # orbax logs through absl
@@ -118,9 +123,7 @@ def _write_config(path: Path, config: Mapping[str, Any]) -> None:
         text = json.dumps(config, indent=2) + "\n"
     except TypeError as err:
         raise TypeError(f"{path}: the config cannot be written as JSON ({err})") from err
-    tmp = path.with_name(path.name + ".tmp")
-    tmp.write_text(text, encoding="utf-8")
-    os.replace(tmp, path)
+    faults.write_atomic(path, text, what="the run's config")
 
 
 def read_config(directory: str | os.PathLike) -> dict[str, Any] | None:
@@ -170,7 +173,8 @@ class Checkpointer:
         if best_mode not in ("max", "min"):
             raise ValueError(f"best_mode must be 'max' or 'min', got {best_mode!r}")
         self.directory = Path(directory).absolute()
-        self.directory.mkdir(parents=True, exist_ok=True)
+        with faults.writing("the checkpoint folder", self.directory):
+            self.directory.mkdir(parents=True, exist_ok=True)
         self.best_metric = best_metric
         if config is not None and jax.process_index() == 0:  # one writer in a distributed run
             _write_config(self.directory / CONFIG_FILE, _config_dict(config))
@@ -197,7 +201,8 @@ class Checkpointer:
             cleanup_tmp_directories=True,
             enable_async_checkpointing=False,
         )
-        self._manager = self._open_manager()
+        with faults.writing("the checkpoint folder", self.directory):
+            self._manager = self._open_manager()
 
     def _open_manager(self) -> ocp.CheckpointManager:
         """orbax's manager; a step whose orbax metrics file is unreadable (orbax cannot list the
@@ -250,6 +255,7 @@ class Checkpointer:
           ValueError: a negative step, one not after the latest saved step, or a metric that is
             an array of more than one element.
           TypeError: a metric that is not a number.
+          WriteFault: the write failed (e.g. no space left); the step is not saved.
         """
         if isinstance(step, bool) or not isinstance(step, int | np.integer) or step < 0:
             raise ValueError(f"step must be a non-negative integer, got {step!r}")
@@ -265,18 +271,19 @@ class Checkpointer:
         }
         rank = values.get(self.best_metric) if self.best_metric is not None else None
         ranked = rank is not None and math.isfinite(rank)
-        hide = _HideUnrankedSaves()
-        _ABSL_LOGGER.addFilter(hide)
+        quiet = _QuietSave()
+        _ABSL_LOGGER.addFilter(quiet)
         try:
-            saved = self._manager.save(
-                step,
-                args=ocp.args.Composite(
-                    state=ocp.args.StandardSave(storable), meta=ocp.args.JsonSave(meta)
-                ),
-                metrics={self.best_metric: float(rank)} if ranked else None,
-            )
+            with faults.writing(f"the checkpoint of step {step}", self.directory / str(step)):
+                saved = self._manager.save(
+                    step,
+                    args=ocp.args.Composite(
+                        state=ocp.args.StandardSave(storable), meta=ocp.args.JsonSave(meta)
+                    ),
+                    metrics={self.best_metric: float(rank)} if ranked else None,
+                )
         finally:
-            _ABSL_LOGGER.removeFilter(hide)
+            _ABSL_LOGGER.removeFilter(quiet)
         if not saved:  # orbax skips a step at or before the latest
             raise ValueError(
                 f"cannot save step {step}: the latest checkpoint in {self.directory} "

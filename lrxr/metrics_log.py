@@ -10,9 +10,10 @@ The metrics file is the run's record: one JSON object per line and per log call,
 written in append mode and flushed after every record, so a run that crashes keeps everything
 logged so far. Resuming from a checkpoint at step `s` passes `resume_step=s`: records with
 `step > s` (logged after that checkpoint, and about to be logged again) are dropped first, so the
-file reads as one uninterrupted run. Non-finite metric values are written as the strings `"nan"`,
-`"inf"` and `"-inf"` (strict JSON that `jq` and other readers accept) and `read_jsonl` turns them
-back into floats.
+file reads as one uninterrupted run. A failed write (a full disk) is a `lrxr.faults.WriteFault`
+naming the file; what was logged before it stays. Non-finite metric values are written as the
+strings `"nan"`, `"inf"` and `"-inf"` (strict JSON that `jq` and other readers accept) and
+`read_jsonl` turns them back into floats.
 
 The file is read back through the shared JSON Lines reader of `lrxr.data.files`. The rest is
 the libraries': TensorBoard event files through `tensorboardX` and the progress bar through
@@ -21,6 +22,7 @@ the libraries': TensorBoard event files through `tensorboardX` and the progress 
 
 from __future__ import annotations
 
+import contextlib
 import json
 import math
 import os
@@ -35,6 +37,7 @@ from typing import IO, Any
 from tensorboardX import SummaryWriter
 from tqdm.auto import tqdm
 
+from lrxr import faults
 from lrxr.data.episode import DataError
 from lrxr.data.files import iter_jsonl
 
@@ -178,13 +181,8 @@ def truncate_jsonl(path: str | os.PathLike, max_step: int) -> int:
     kept = [r for r in records if not (isinstance(r.get("step"), int) and r["step"] > max_step)]
     dropped = len(records) - len(kept)
     if dropped or torn:
-        tmp = path.with_name(path.name + ".tmp")
-        with tmp.open("w", encoding="utf-8") as f:
-            for record in kept:
-                f.write(json.dumps(record, allow_nan=False) + "\n")
-            f.flush()
-            os.fsync(f.fileno())
-        os.replace(tmp, path)
+        text = "".join(json.dumps(record, allow_nan=False) + "\n" for record in kept)
+        faults.write_atomic(path, text, what="the metrics log")
     return dropped
 
 
@@ -220,21 +218,25 @@ class MetricsLogger:
         tensorboard: bool | str | os.PathLike = False,
     ):
         self.path = Path(path)
-        self.path.parent.mkdir(parents=True, exist_ok=True)
         if overwrite and resume_step is not None:
             raise ValueError("overwrite=True and resume_step are contradictory")
         self.dropped = 0
-        if overwrite:
-            self.path.write_text("", encoding="utf-8")
-        elif resume_step is not None:
-            self.dropped = truncate_jsonl(self.path, resume_step)
-        elif self.path.exists():
-            truncate_jsonl(self.path, max_step=sys.maxsize)  # only repairs a torn final line
-        self._file: IO[str] | None = self.path.open("a", encoding="utf-8")
+        with self._writing():
+            self.path.parent.mkdir(parents=True, exist_ok=True)
+            if overwrite:
+                faults.write_atomic(self.path, "", what="the metrics log")
+            elif resume_step is not None:
+                self.dropped = truncate_jsonl(self.path, resume_step)
+            elif self.path.exists():
+                truncate_jsonl(self.path, max_step=sys.maxsize)  # only repairs a torn final line
+            self._file: IO[str] | None = self.path.open("a", encoding="utf-8")
         self._tb: SummaryWriter | None = None
         if tensorboard is not False and tensorboard is not None:
             logdir = self.path.parent / "tensorboard" if tensorboard is True else Path(tensorboard)
             self._tb = SummaryWriter(logdir=str(logdir))
+
+    def _writing(self):
+        return faults.writing("the metrics log", self.path)
 
     @property
     def tensorboard_enabled(self) -> bool:
@@ -264,6 +266,7 @@ class MetricsLogger:
         Raises:
           ValueError: a non-scalar metric, a negative / non-integer step, or a closed logger.
           TypeError: a metric that is not a number.
+          WriteFault: the write failed (the records before it stay in the file).
         """
         if self._file is None:
             raise ValueError(f"MetricsLogger for {self.path} is closed")
@@ -277,8 +280,9 @@ class MetricsLogger:
             "wall_time": wall_time,
             "metrics": json_safe(values),
         }
-        self._file.write(json.dumps(record, allow_nan=False) + "\n")
-        self._file.flush()
+        with self._writing():
+            self._file.write(json.dumps(record, allow_nan=False) + "\n")
+            self._file.flush()
         if self._tb is not None:
             for name, value in values.items():
                 self._tb.add_scalar(
@@ -289,20 +293,25 @@ class MetricsLogger:
     def flush(self) -> None:
         """Flushes the file (and TensorBoard) and asks the OS to write it to disk."""
         if self._file is not None:
-            self._file.flush()
-            os.fsync(self._file.fileno())
+            with self._writing():
+                self._file.flush()
+                os.fsync(self._file.fileno())
         if self._tb is not None:
             self._tb.flush()
 
     def close(self) -> None:
-        """Flushes and closes; further `log` calls raise."""
-        if self._file is not None:
+        """Flushes and closes; the files are closed even when the flush fails (`WriteFault`).
+        Further `log` calls raise."""
+        try:
             self.flush()
-            self._file.close()
-            self._file = None
-        if self._tb is not None:
-            self._tb.close()
-            self._tb = None
+        finally:
+            file, self._file = self._file, None
+            tb, self._tb = self._tb, None
+            if file is not None:
+                with contextlib.suppress(OSError):  # the unwritten rest of a failed flush
+                    file.close()
+            if tb is not None:
+                tb.close()
 
     def __enter__(self) -> MetricsLogger:
         return self

@@ -17,6 +17,7 @@ from collections.abc import Sequence
 
 import numpy as np
 
+from lrxr import faults
 from lrxr.data.episode import Episode
 from lrxr.evaluation import EvalResult
 from lrxr.graphs import GraphSet
@@ -103,6 +104,5 @@ def write_submission(
       episodes, graphs: as for `submission_records`.
     """
     records = submission_records(result.instruction_ids, result.trajectories, episodes, graphs)
-    with open(path, "w") as f:
-        json.dump(records, f)
+    faults.write_atomic(path, json.dumps(records), what="the submission")
     return len(records)

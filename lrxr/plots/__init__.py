@@ -13,13 +13,13 @@ the figure, and never calls `plt.show()`. One concept per module:
   `alignment_costs`, `plot_dtw_alignment` (the cost matrix, the path, the critical rows);
 - `attention`: `plot_attention` (words x steps, the chosen actions marked: the paper's Figure 4);
 - `distributions`: `plot_histograms`, `plot_bars`, `plot_spread` (bars with error bars);
-- `figure`: `pyplot` (imported on first use) and `axes_or_new`.
+- `figure`: `pyplot` (imported on first use), `axes_or_new` and `save_figure` (atomic).
 """
 
 from lrxr.plots.alignment import alignment_costs, dtw_alignment, plot_dtw_alignment
 from lrxr.plots.attention import plot_attention
 from lrxr.plots.distributions import plot_bars, plot_histograms, plot_spread
-from lrxr.plots.figure import axes_or_new, pyplot
+from lrxr.plots.figure import axes_or_new, pyplot, save_figure
 from lrxr.plots.scans import floor_labels, plot_episode, plot_reinit, plot_scan
 from lrxr.plots.training import plot_learning_curves
 
@@ -38,4 +38,5 @@ __all__ = [
     "plot_scan",
     "plot_spread",
     "pyplot",
+    "save_figure",
 ]
