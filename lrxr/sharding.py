@@ -60,6 +60,7 @@ __all__ = [
     "make_mesh",
     "mesh_entered",
     "on_mesh",
+    "process_max",
     "put_batch",
     "replicate",
     "rollout_inputs",
@@ -113,6 +114,15 @@ def initialize() -> None:
 def is_writer() -> bool:
     """Whether this process writes logs, result files and `config.json` (process 0)."""
     return jax.process_index() == 0
+
+
+def process_max(value: int) -> int:
+    """The largest of every process's `value` (each process must call it at the same point):
+    one all-gather of one integer; `value` itself in a single-process run. The training loop
+    agrees on a stop signal with it, so that every process stops at the same step."""
+    if jax.process_count() == 1:
+        return int(value)
+    return int(np.max(multihost_utils.process_allgather(np.int32(value))))
 
 
 # ----------------------------------------------------------------------------- the mesh

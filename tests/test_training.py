@@ -2,7 +2,15 @@
 
 from __future__ import annotations
 
+import contextlib
 import dataclasses
+import errno
+import os
+import signal
+import subprocess
+import sys
+import time
+from pathlib import Path
 
 import chex
 import jax
@@ -10,7 +18,9 @@ import jax.numpy as jnp
 import numpy as np
 import pytest
 import tiny_world
+import training_worker
 
+from lrxr import faults
 from lrxr.data import PaddingBudget, build_vocab
 from lrxr.data.batching import make_batch
 from lrxr.data.episode import Episode
@@ -21,7 +31,6 @@ from lrxr.rollout import Policy
 from lrxr.synthetic import WorldConfig, generate_world
 from lrxr.training import updates as train_lib
 from lrxr.training.loop import (
-    LoopConfig,
     episode_weights,
     evaluate_split,
     make_train,
@@ -32,21 +41,16 @@ from lrxr.training.updates import ILConfig, RLConfig, TrainConfig
 
 
 @pytest.fixture(scope="module")
-def tiny_setup(tmp_path_factory):
-    root = generate_world(tmp_path_factory.mktemp("world") / "tiny", WorldConfig.tiny())
-    return tiny_world.tiny_setup(root, dropout=0.1)
+def tiny_world_dir(tmp_path_factory):
+    return generate_world(tmp_path_factory.mktemp("world") / "tiny", WorldConfig.tiny())
 
 
-TINY = TrainConfig(
-    batch_size=8,
-    learning_rate=3e-3,
-    max_steps=8,
-    chunk=5,
-    angle_repeat=2,
-    il=ILConfig(iterations=10),
-    rl=RLConfig(iterations=5, reward="focal_soft"),
-)
-LOOP = LoopConfig(eval_every=1000, eval_batch_size=8, progress=False)
+@pytest.fixture(scope="module")
+def tiny_setup(tiny_world_dir):
+    return tiny_world.tiny_setup(tiny_world_dir, dropout=0.1)
+
+
+TINY, LOOP = tiny_world.TRAIN, tiny_world.LOOP
 
 
 def _params_equal(a, b):
@@ -77,6 +81,136 @@ def test_resume_after_a_crash_ends_with_the_same_parameters(tiny_setup, tmp_path
     )
     # The final validation is the same number too (one per phase end: IL at 10, RL at 15).
     assert resumed.history[-1] == uninterrupted.history[-1]
+
+
+# ------------------------------------------------------------------ faults during a run
+
+
+@pytest.fixture(scope="module")
+def reference(tiny_setup, tmp_path_factory):
+    """The uninterrupted run the faulted and signalled runs must end equal to."""
+    out = tmp_path_factory.mktemp("reference")
+    return make_train(TINY, tiny_setup, out, loop=LOOP)(resume=False), _records(out)
+
+
+def _records(out):
+    """The metrics log without its wall times."""
+    return [
+        {k: v for k, v in r.items() if k != "wall_time"} for r in read_jsonl(out / "metrics.jsonl")
+    ]
+
+
+def _assert_same_run(resumed, out, reference):
+    result, records = reference
+    _params_equal(resumed.runner.params, result.runner.params)
+    assert resumed.history[-1] == result.history[-1]
+    assert _records(out) == records
+
+
+def _failing_after_the_first_checkpoint(monkeypatch, checkpoints, error, *, only=""):
+    """Every write whose `what` starts with `only`, once step 5 is saved, raises `error` inside
+    the library's one write path (`faults.writing`), as a full disk or a folder whose
+    permissions changed would."""
+    real = faults.writing
+
+    @contextlib.contextmanager
+    def writing(what, path):
+        with real(what, path):
+            if what.startswith(only) and faults.last_complete_step(checkpoints) == 5:
+                raise error
+            yield
+
+    monkeypatch.setattr(faults, "writing", writing)
+
+
+@pytest.mark.parametrize(
+    ("error", "only", "what"),
+    [
+        (OSError(errno.ENOSPC, "No space left on device"), "the checkpoint", "checkpoints/10"),
+        (PermissionError(errno.EACCES, "Permission denied"), "", "metrics.jsonl"),
+    ],
+    ids=["full-disk", "unwritable-folder"],
+)
+def test_a_failed_write_is_one_line_and_resuming_gives_the_same_run(
+    tiny_setup, reference, tmp_path, monkeypatch, capsys, error, only, what
+):
+    """After the checkpoint of step 5, the disk fills up (the checkpoint of step 10 fails) or
+    the folder becomes unwritable (the next metrics record fails): the run ends in a
+    `WriteFault` naming the file, step 5 and the resume command; resumed, it is the
+    uninterrupted run, number for number."""
+    saving = dataclasses.replace(LOOP, save_every=5)
+    checkpoints = tmp_path / "checkpoints"
+    with monkeypatch.context() as patch:
+        _failing_after_the_first_checkpoint(patch, checkpoints, error, only=only)
+        trainer = make_train(TINY, tiny_setup, tmp_path, loop=saving, resume_command="resume-me")
+        with pytest.raises(faults.WriteFault) as caught:
+            trainer(resume=False)
+    line = str(caught.value)
+    assert "\n" not in line and line.startswith("cannot write the ")
+    assert f"{tmp_path / what}: {error.strerror}" in line
+    assert line.endswith(
+        f"; the last complete checkpoint is step 5 in {checkpoints}; resume with resume-me"
+    )
+    capsys.readouterr()
+    resumed = make_train(TINY, tiny_setup, tmp_path, loop=saving)(resume=True)
+    assert f"resuming from checkpoint step 5 in {checkpoints}" in capsys.readouterr().out
+    _assert_same_run(resumed, tmp_path, reference)
+
+
+WORKER = Path(__file__).with_name("training_worker.py")
+WORKER_TIMEOUT_S = 600  # compiling on 2 loaded cores can take minutes
+
+
+def _signalled_workers(world, outs: dict[int, Path]) -> dict[int, tuple[int, str]]:
+    """Starts one worker per signal (at once), sends each its signal once its first chunk is
+    done, and returns each one's exit status and output."""
+    env = dict(
+        os.environ,
+        PYTHONPATH=os.pathsep.join([str(WORKER.parents[1]), os.environ.get("PYTHONPATH", "")]),
+    )
+    logs = {signum: out.with_suffix(".log") for signum, out in outs.items()}
+    procs = {}
+    try:
+        for signum, out in outs.items():
+            with logs[signum].open("w") as log:
+                procs[signum] = subprocess.Popen(
+                    [sys.executable, str(WORKER), str(world), str(out)],
+                    env=env,
+                    stdout=log,
+                    stderr=subprocess.STDOUT,
+                )
+        waiting, deadline = dict(procs), time.monotonic() + WORKER_TIMEOUT_S
+        while waiting and time.monotonic() < deadline:
+            for signum, proc in list(waiting.items()):
+                if (outs[signum] / "chunk_done").exists():
+                    proc.send_signal(signum)
+                    del waiting[signum]
+                elif proc.poll() is not None:  # ended before its first chunk: the log says why
+                    del waiting[signum]
+            time.sleep(0.05)
+        statuses = {signum: proc.wait(timeout=WORKER_TIMEOUT_S) for signum, proc in procs.items()}
+    finally:
+        for proc in procs.values():
+            proc.kill()
+    return {signum: (statuses[signum], logs[signum].read_text()) for signum in procs}
+
+
+def test_sigterm_and_sigint_save_say_how_to_resume_and_resuming_gives_the_same_run(
+    tiny_world_dir, tiny_setup, reference, tmp_path
+):
+    """Two worker processes get SIGTERM and SIGINT during their first chunk: each finishes it,
+    saves step 5 (the loop saves only at phase ends otherwise), closes the log, says how to
+    resume and exits 143 / 130. Resumed here, each ends as the uninterrupted run."""
+    outs = {signum: tmp_path / signum.name for signum in (signal.SIGTERM, signal.SIGINT)}
+    for signum, (status, output) in _signalled_workers(tiny_world_dir, outs).items():
+        out = outs[signum]
+        assert status == 128 + signum, output[-3000:]
+        assert f"stopped at step 5 ({signum.name}): resume with {training_worker.RESUME}" in output
+        assert faults.last_complete_step(out / "checkpoints") == 5
+        assert _records(out) == [r for r in reference[1] if r["step"] <= 5]
+        resumed = make_train(TINY, tiny_setup, out, loop=LOOP)(resume=True)
+        assert int(resumed.runner.step) == 15
+        _assert_same_run(resumed, out, reference)
 
 
 def test_same_seed_same_metrics_and_one_compile_per_phase(tiny_setup):

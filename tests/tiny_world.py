@@ -1,5 +1,6 @@
-"""The tiny synthetic world as a `TrainSetup`: what the training tests and the sharding worker
-train on (importable from a test module and from a script in `tests/`)."""
+"""The tiny synthetic world as a `TrainSetup`, and the tiny schedule trained on it: what the
+training tests and their workers train (importable from a test module and from a script in
+`tests/`)."""
 
 from __future__ import annotations
 
@@ -10,9 +11,22 @@ from lrxr.features import load_hdf5
 from lrxr.graphs import load_graphs
 from lrxr.policy import PolicyConfig
 from lrxr.synthetic import WorldFiles
-from lrxr.training.loop import TrainSetup
+from lrxr.training.loop import LoopConfig, TrainSetup
+from lrxr.training.updates import ILConfig, RLConfig, TrainConfig
 
-__all__ = ["tiny_setup"]
+__all__ = ["LOOP", "TRAIN", "tiny_setup"]
+
+# Two IL chunks and one RL chunk; the loop saves and validates only at the phase ends (10, 15).
+TRAIN = TrainConfig(
+    batch_size=8,
+    learning_rate=3e-3,
+    max_steps=8,
+    chunk=5,
+    angle_repeat=2,
+    il=ILConfig(iterations=10),
+    rl=RLConfig(iterations=5, reward="focal_soft"),
+)
+LOOP = LoopConfig(eval_every=1000, eval_batch_size=8, progress=False)
 
 
 def tiny_setup(world: Path, **policy) -> TrainSetup:

@@ -9,10 +9,17 @@ validation and every `save_every` iterations (keeping the last `keep_last` and t
 `best_metric`). With `resume=True` a run picks up from the newest intact checkpoint in `out_dir`
 (and says which step) and, because the runner's PRNG key drives both the data order and every
 sample, ends with exactly the parameters of an uninterrupted run.
+
+Faults (`lrxr.faults`): SIGTERM (a scheduler's preemption) or SIGINT (Ctrl-C) stops the run at
+the end of the chunk in flight with a checkpoint of that step, one line saying how to resume,
+and `Stopped` (exit status 143 / 130); every process of a distributed run agrees on the stop
+at each chunk boundary, so all stop at the same step and save it together. A failed write is a
+`WriteFault` naming the file, the last complete checkpoint step and the resume command.
 """
 
 from __future__ import annotations
 
+import contextlib
 import dataclasses
 import time
 from collections.abc import Callable, Mapping, Sequence
@@ -23,7 +30,7 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 
-from lrxr import evaluation, sharding
+from lrxr import evaluation, faults, sharding
 from lrxr.checkpoint import Checkpointer
 from lrxr.data.batching import PaddingBudget, make_batch
 from lrxr.data.vocab import Vocab
@@ -222,6 +229,7 @@ def make_train(
     *,
     loop: LoopConfig = LoopConfig(),
     run_config: Any = None,
+    resume_command: str | None = None,
 ) -> Trainer:
     """Builds the `Trainer` of one run: `trainer(key=None, *, resume=True, stop_at=None)`.
 
@@ -232,6 +240,8 @@ def make_train(
         None trains in memory only (no resume).
       loop: validation / checkpoint / logging cadence.
       run_config: the whole experiment config to store in `config.json` (default `config`).
+      resume_command: the command that continues this run, named when a signal stops it or a
+        write fails (default: a `make_train` call on `out_dir`).
     """
     out = Path(out_dir) if out_dir is not None else None
     if loop.distributed:
@@ -282,6 +292,9 @@ def make_train(
     chunk_fn = run_chunk if seeds == 1 else run_seeds_chunk
     multi = None if seeds == 1 else seeds  # the `seeds=` of evaluation and `chunk_means`
 
+    checkpoints = out / "checkpoints" if out is not None else None
+    resume_text = resume_command or f"make_train(..., out_dir={str(out)!r})(resume=True)"
+
     def train(
         key=None, *, resume: bool = True, stop_at: int | None = None, start=None
     ) -> TrainResult:
@@ -289,7 +302,18 @@ def make_train(
         (rounded up to a chunk), as a crash would: without saving (what resumes is the last
         checkpoint written before it). `start` is a `RunnerState` to begin from when there is
         no checkpoint to resume (e.g. another run's IL-phase end, to branch RL runs from one
-        IL phase); its `step` decides where the schedule picks up."""
+        IL phase); its `step` decides where the schedule picks up.
+
+        With an `out_dir`, SIGTERM and SIGINT stop the run at the end of the chunk in flight
+        (after a validation due at that step), with a checkpoint of that step: `Stopped`, a
+        `SystemExit` of status 143 / 130. A failed write is a `WriteFault` naming the last
+        complete checkpoint step and the resume command."""
+        signals = faults.stop_signals() if out is not None else contextlib.nullcontext()
+        with faults.in_run(checkpoints, resume_text), signals as stop:
+            return schedule(key, resume, stop_at, start, stop or faults.StopRequest())
+
+    def schedule(key, resume, stop_at, start, stop: faults.StopRequest) -> TrainResult:
+        """The body of `train`: resume, the chunks of each phase, validation and saves."""
         started = time.perf_counter()
         if start is not None:
             runner = jax.tree.map(jnp.copy, start)  # `run_chunk` donates its runner
@@ -299,7 +323,7 @@ def make_train(
         checkpointer = logger = None
         if out is not None:
             checkpointer = Checkpointer(
-                out / "checkpoints",
+                checkpoints,
                 keep_last=loop.keep_last,
                 best_metric=loop.best_metric,
                 best_mode=loop.best_mode,
@@ -308,12 +332,9 @@ def make_train(
             restored = checkpointer.restore_latest(runner) if resume else None
             if restored is not None:
                 runner = restored.state
-                print(
-                    f"resuming from checkpoint step {restored.step} in {out / 'checkpoints'}",
-                    flush=True,
-                )
+                print(f"resuming from checkpoint step {restored.step} in {checkpoints}", flush=True)
             elif resume:
-                print(f"no checkpoint in {out / 'checkpoints'}: starting fresh", flush=True)
+                print(f"no checkpoint in {checkpoints}: starting fresh", flush=True)
             if sharding.is_writer():  # the other processes of a distributed run log nothing
                 logger = MetricsLogger(
                     out / "metrics.jsonl",
@@ -353,12 +374,14 @@ def make_train(
             )
             return values
 
+        halt: faults.Stopped | None = None  # a signal's stop
+        early = False  # `stop_at` reached
         try:
             phase_start = 0
             for phase, iterations in phases:
                 phase_end = phase_start + iterations
                 step = steps_done(runner)
-                while step < phase_end:
+                while step < phase_end and halt is None and not early:
                     remaining = np.int32(phase_end - step)
                     runner, info = chunk_fn(runner, remaining, phase=phase, **chunk_context)
                     means = chunk_means(sharding.to_host(info), multi)
@@ -374,16 +397,26 @@ def make_train(
                     values = None
                     if crossed_eval or step == phase_end:
                         values = evaluate_now(step, phase)
-                    if checkpointer is not None and (values is not None or crossed_save):
+                    # Every process stops at the same step (one tiny all-gather per chunk).
+                    signum = sharding.process_max(stop.signal or 0)
+                    if checkpointer is not None and (values is not None or crossed_save or signum):
                         checkpointer.save(step, runner, metrics=values)
-                    if stop_at is not None and step >= stop_at:
-                        return _result(runner, graphdef, history, checkpointer, out, started)
+                    halt = faults.Stopped(step, signum) if signum else None
+                    early = stop_at is not None and step >= stop_at
                 phase_start = phase_end
-        finally:
-            progress.close()
-            if logger is not None:
-                logger.close()
-        if history and loop.summary:
+        except BaseException:
+            _close(progress, logger, checkpointer, quietly=True)  # keep the error on its way
+            raise
+        _close(progress, logger)
+        if halt is not None:
+            _close(checkpointer)
+            if sharding.is_writer():
+                print(
+                    f"stopped at step {halt.step} ({halt.signal.name}): resume with {resume_text}",
+                    flush=True,
+                )
+            raise halt
+        if history and loop.summary and not early:
             print(summary_table(history), flush=True)
         return _result(runner, graphdef, history, checkpointer, out, started)
 
@@ -456,6 +489,19 @@ def summary_table(history: Sequence[Mapping[str, Any]]) -> str:
         ["step", "phase", "split", *[m.upper() for m in measured]],
         title="validation during training",
     )
+
+
+def _close(*resources, quietly: bool = False) -> None:
+    """Closes each resource that is not None; `quietly` drops their errors (for when another
+    error is already on its way out, which is the one to report)."""
+    for resource in resources:
+        if resource is None:
+            continue
+        if quietly:
+            with contextlib.suppress(Exception):
+                resource.close()
+        else:
+            resource.close()
 
 
 def _result(runner, graphdef, history, checkpointer, out, started) -> TrainResult:
