@@ -23,6 +23,7 @@ back (if its config matches), an unfinished one resumes from its latest checkpoi
 from __future__ import annotations
 
 import dataclasses
+import functools
 import json
 import sys
 import time
@@ -34,7 +35,7 @@ import numpy as np
 import tyro
 
 from experiments.quickstart import QuickstartConfig, data_policy
-from lrxr import plots
+from lrxr import faults, plots
 from lrxr.checkpoint import Checkpointer
 from lrxr.config import ConfigError, cli, to_dict, usage_error, writable_dir
 from lrxr.data import PaddingBudget, build_vocab
@@ -287,7 +288,7 @@ def seed_statistics(values: Mapping[str, float], splits, metrics, seeds: int) ->
     return out
 
 
-def _train_model(model, spec, config, data, out: Path, log) -> dict:
+def _train_model(model, spec, config, data, out: Path, log, resume_command=None) -> dict:
     train_config = _model_train_config(model, spec, config.train)
     model_dir = out / f"model{model.number}"
     run_config = {"table": spec.name, "model": dataclasses.asdict(model), **to_dict(config)}
@@ -302,7 +303,14 @@ def _train_model(model, spec, config, data, out: Path, log) -> dict:
             f"{result_path} was written with another config; use another --out or remove it"
         )
     setup = _setup(model, spec, data)
-    trainer = make_train(train_config, setup, model_dir, loop=config.loop, run_config=run_config)
+    trainer = make_train(
+        train_config,
+        setup,
+        model_dir,
+        loop=config.loop,
+        run_config=run_config,
+        resume_command=resume_command,
+    )
     start = None
     if model.branch and not (model_dir / "checkpoints").exists():
         start = _branch_start(trainer, train_config, out / f"model{model.branch}")
@@ -326,7 +334,9 @@ def _train_model(model, spec, config, data, out: Path, log) -> dict:
         "train_seconds": result.seconds,
         "config": run_config,
     }
-    result_path.write_text(json.dumps(summary, indent=2, default=float))
+    with faults.in_run(model_dir / "checkpoints", resume_command):
+        text = json.dumps(summary, indent=2, default=float)
+        faults.write_atomic(result_path, text, what=f"model #{model.number}'s result")
     return summary
 
 
@@ -396,13 +406,21 @@ def draw(spec: TableSpec, results: Mapping[int, Mapping], split: str, path: Path
             values, ylabel=METRIC_NAMES[metric], title=f"{split} {METRIC_NAMES[metric]}", ax=ax
         )
     fig.tight_layout()
-    fig.savefig(path, dpi=110)
-    return path
+    return plots.save_figure(fig, path)
 
 
-def run_table(spec: TableSpec, config, numbers: Sequence[int], out: Path, *, log=print) -> dict:
+def run_table(
+    spec: TableSpec,
+    config,
+    numbers: Sequence[int],
+    out: Path,
+    *,
+    log=print,
+    resume_command: str | None = None,
+) -> dict:
     """Trains (or reads back) the models `numbers` of `spec` into `out` and writes the table's
-    JSON, Markdown and figure; returns the JSON summary."""
+    JSON, Markdown and figure; returns the JSON summary. `resume_command` is what a signal's
+    stop or a failed write names as the way to continue."""
     started = time.perf_counter()
     out.mkdir(parents=True, exist_ok=True)
 
@@ -410,7 +428,10 @@ def run_table(spec: TableSpec, config, numbers: Sequence[int], out: Path, *, log
         log(f"[{time.perf_counter() - started:7.1f}s] {message}")
 
     data = spec.load(config, say)
-    results = {n: _train_model(spec.model(n), spec, config, data, out, say) for n in numbers}
+    results = {
+        n: _train_model(spec.model(n), spec, config, data, out, say, resume_command)
+        for n in numbers
+    }
     splits = list(data.validation)
     summary = {
         "table": spec.name,
@@ -421,11 +442,12 @@ def run_table(spec: TableSpec, config, numbers: Sequence[int], out: Path, *, log
         "notes": data.notes,
         "wall_time_s": time.perf_counter() - started,
     }
-    (out / f"{spec.name}.json").write_text(json.dumps(summary, indent=2, default=float))
+    text = json.dumps(summary, indent=2, default=float)
+    faults.write_atomic(out / f"{spec.name}.json", text, what="the table's results")
     markdown = markdown_table(spec, results, splits)
     if data.notes:
         markdown += "\n" + "\n".join(f"- {note}" for note in data.notes) + "\n"
-    (out / f"{spec.name}.md").write_text(markdown)
+    faults.write_atomic(out / f"{spec.name}.md", markdown, what="the table")
     draw(spec, results, splits[-1], out / f"{spec.name}.png")
     say(f"wrote {out / spec.name}.json, .md and .png")
     return summary
@@ -470,10 +492,14 @@ def main(spec: TableSpec, argv: Sequence[str] | None, *, description: str) -> in
             config, train=dataclasses.replace(config.train, seeds=command.seeds)
         )
     out = command.out or Path("runs") / f"{spec.name}{'-fast' if command.fast else ''}"
+    # A table resumes by running again in the same folder: finished models are read back.
+    resume = faults.resume_command(f"python -m experiments.{spec.name}", args, out, flag=None)
     try:
         numbers = parse_models(spec, command.models)
         writable_dir(out)
-        summary = run_table(spec, config, numbers, out, log=lambda m: print(m, flush=True))
+        with faults.exit_on_fault(resume=resume):
+            say = functools.partial(print, flush=True)
+            summary = run_table(spec, config, numbers, out, log=say, resume_command=resume)
     except ConfigError as err:
         usage_error(str(err))
     print()

@@ -34,7 +34,7 @@ import jax
 import numpy as np
 import tyro
 
-from lrxr import baselines, plots, sharding
+from lrxr import baselines, faults, plots, sharding
 from lrxr.checkpoint import read_config
 from lrxr.config import ConfigError, cli, from_dict, usage_error, writable_dir
 from lrxr.data import (
@@ -219,14 +219,20 @@ def draw(out: Path, setup: TrainSetup, root: Path, episodes, reinit_result) -> P
         title=f"val_unseen {episode.instruction_id}: {len(failures[index])} re-initialization(s)",
     )
     fig.tight_layout()
-    path = out / "quickstart.png"
-    fig.savefig(path, dpi=110)
-    return path
+    return plots.save_figure(fig, out / "quickstart.png")
 
 
-def run(config: QuickstartConfig, out: Path, *, resume: bool = False, log=print) -> dict:
+def run(
+    config: QuickstartConfig,
+    out: Path,
+    *,
+    resume: bool = False,
+    log=print,
+    resume_command: str | None = None,
+) -> dict:
     """The whole quickstart into `out`; returns the `metrics.json` summary plus, under the keys
-    `"train_result"` and `"setup"`, the trained runner and the data it used."""
+    `"train_result"` and `"setup"`, the trained runner and the data it used. `resume_command`
+    is what a signal's stop or a failed write names as the way to continue."""
     started = time.perf_counter()
 
     def say(message: str) -> None:
@@ -265,7 +271,14 @@ def run(config: QuickstartConfig, out: Path, *, resume: bool = False, log=print)
         f"vocabulary {len(vocab.words)}; budget {budget}"
     )
 
-    train = make_train(config.train, setup, out, loop=config.loop, run_config=config)
+    train = make_train(
+        config.train,
+        setup,
+        out,
+        loop=config.loop,
+        run_config=config,
+        resume_command=resume_command,
+    )
     say(
         f"model: {count_parameters(train.initial_params):,} parameters; "
         f"IL {config.train.il.iterations} + RL {config.train.rl.iterations} iterations at "
@@ -309,7 +322,8 @@ def run(config: QuickstartConfig, out: Path, *, resume: bool = False, log=print)
         "history": result.history,
     }
     if sharding.is_writer():
-        (out / "metrics.json").write_text(json.dumps(summary, indent=2, default=float))
+        text = json.dumps(summary, indent=2, default=float)
+        faults.write_atomic(out / "metrics.json", text, what="the results")
     return {**summary, "train_result": result, "setup": setup}
 
 
@@ -359,8 +373,17 @@ def parse(argv: list[str] | None = None) -> tuple[QuickstartConfig, Path, bool]:
 
 def main(argv: list[str] | None = None) -> int:
     config, out, resume = parse(argv)
+    args = sys.argv[1:] if argv is None else argv
+    command = faults.resume_command("python -m experiments.quickstart", args, out)
     try:
-        summary = run(config, out, resume=resume, log=lambda m: print(m, flush=True))
+        with faults.exit_on_fault(out / "checkpoints", command):
+            summary = run(
+                config,
+                out,
+                resume=resume,
+                log=lambda m: print(m, flush=True),
+                resume_command=command,
+            )
     except ConfigError as err:
         usage_error(str(err))
     results = summary["results"]

@@ -31,7 +31,7 @@ from pathlib import Path
 import jax
 import tyro
 
-from lrxr import baselines, sharding
+from lrxr import baselines, faults, sharding
 from lrxr.data import PaddingBudget, build_vocab, load_fgr2r, load_r2r
 from lrxr.data.location import NO_DATA_MESSAGE, find_data_dir
 from lrxr.evaluate import evaluate_predictions, write_submission
@@ -248,7 +248,7 @@ def export(setup: TrainSetup, config: R2RConfig, data: Path, out: Path, evaluate
         if config.max_eval_paths is not None:  # the evaluated paths, as their own split file
             paths = json.loads(reference.read_text())[: config.max_eval_paths]
             reference = out / f"R2R_{split}.json"
-            reference.write_text(json.dumps(paths))
+            faults.write_atomic(reference, json.dumps(paths), what="the evaluated split")
         path = out / f"submit_{split}.json"
         count = write_submission(path, result, episodes, setup.graphs)
         checked = evaluate_predictions(
@@ -265,9 +265,17 @@ def export(setup: TrainSetup, config: R2RConfig, data: Path, out: Path, evaluate
 
 
 def run(
-    config: R2RConfig, data: Path, out: Path, *, resume: bool = False, export_dir=None, log=print
+    config: R2RConfig,
+    data: Path,
+    out: Path,
+    *,
+    resume: bool = False,
+    export_dir=None,
+    log=print,
+    resume_command: str | None = None,
 ) -> dict:
-    """Trains and evaluates (see the module docstring); returns the results dictionary."""
+    """Trains and evaluates (see the module docstring); returns the results dictionary.
+    `resume_command` is what a signal's stop or a failed write names as the way to continue."""
     started = time.perf_counter()
     if config.loop.distributed:  # before anything touches a device
         sharding.initialize()
@@ -305,7 +313,14 @@ def run(
         f"{len(r2r['val_unseen'])}; FG-R2R val_seen {len(fgr2r['val_seen'])}, val_unseen "
         f"{len(fgr2r['val_unseen'])}; vocabulary {len(vocab.words)}; {budget}"
     )
-    trainer = make_train(config.train, setup, out, loop=config.loop, run_config=config)
+    trainer = make_train(
+        config.train,
+        setup,
+        out,
+        loop=config.loop,
+        run_config=config,
+        resume_command=resume_command,
+    )
     say(
         f"model: {count_parameters(trainer.initial_params):,} parameters; IL "
         f"{config.train.il.iterations} + RL {config.train.rl.iterations} updates at batch "
@@ -399,20 +414,26 @@ def main(argv=None) -> int:
     stamp = time.strftime("%Y%m%d-%H%M%S")
     out = known.out or Path("runs") / f"r2r-{'fast-' if known.fast else ''}{stamp}"
     results_dir = known.results or out
-    results = run(
-        config,
-        data,
-        out,
-        resume=known.resume,
-        export_dir=known.export,
-        log=lambda m: print(m, flush=True),
-    )
-    if not sharding.is_writer():  # one writer in a distributed run (`--loop.distributed`)
-        return 0
-    results_dir.mkdir(parents=True, exist_ok=True)
-    (results_dir / "r2r.json").write_text(json.dumps(results, indent=2, default=float))
-    table = results_markdown(results)
-    (results_dir / "r2r.md").write_text(table + "\n")
+    args = sys.argv[1:] if argv is None else argv
+    command = faults.resume_command("python -m experiments.r2r", args, out)
+    with faults.exit_on_fault(out / "checkpoints", command):
+        results = run(
+            config,
+            data,
+            out,
+            resume=known.resume,
+            export_dir=known.export,
+            log=lambda m: print(m, flush=True),
+            resume_command=command,
+        )
+        if not sharding.is_writer():  # one writer in a distributed run (`--loop.distributed`)
+            return 0
+        with faults.writing("the results folder", results_dir):
+            results_dir.mkdir(parents=True, exist_ok=True)
+        text = json.dumps(results, indent=2, default=float)
+        faults.write_atomic(results_dir / "r2r.json", text, what="the results")
+        table = results_markdown(results)
+        faults.write_atomic(results_dir / "r2r.md", table + "\n", what="the results table")
     print(table)
     return 0
 
