@@ -10,13 +10,17 @@ evaluates one set of parameters on both, restores each run's checkpoint on the o
 count, and (given `PROCESS_RUN`, the folder of a `process` run) compares the parameters of the
 2-process run with its own 4-device ones and restores that run's checkpoint on 1 device; it
 writes what it found to `OUT/report.json`. `process` (2 CPU devices per process) trains the same
-run with `LoopConfig.distributed` and saves its final parameters as `OUT/params_<id>.npz`.
+run with `LoopConfig.distributed`: process 1 alone sends itself SIGTERM during the first chunk,
+both write where they stopped to `OUT/stop_<id>.json`, then both resume to the end and save
+their final parameters as `OUT/params_<id>.npz`.
 """
 
 from __future__ import annotations
 
 import dataclasses
 import json
+import os
+import signal
 import sys
 from pathlib import Path
 
@@ -26,22 +30,21 @@ MODE = sys.argv[1]
 jax.config.update("jax_num_cpu_devices", 4 if MODE == "devices" else 2)
 
 import numpy as np  # noqa: E402
-from tiny_world import tiny_setup  # noqa: E402  (tests/, this script's folder)
+import tiny_world  # noqa: E402  (tests/, this script's folder)
 
-from lrxr import sharding  # noqa: E402
+from lrxr import faults, sharding  # noqa: E402
 from lrxr.checkpoint import Checkpointer  # noqa: E402
 from lrxr.data.batching import make_batch  # noqa: E402
+from lrxr.training import loop as train_loop  # noqa: E402
 from lrxr.training import updates as train_lib  # noqa: E402
 from lrxr.training.loop import LoopConfig, TrainSetup, evaluate_split, make_train  # noqa: E402
-from lrxr.training.updates import ILConfig, RLConfig, TrainConfig  # noqa: E402
+from lrxr.training.updates import ILConfig, RLConfig  # noqa: E402
 
 # A few updates of each phase; RL's focal_soft reward runs the DTW kernel (its CPU callback).
-CONFIG = TrainConfig(
-    batch_size=8,
-    learning_rate=3e-3,
+CONFIG = dataclasses.replace(
+    tiny_world.TRAIN,
     max_steps=6,
     chunk=3,
-    angle_repeat=2,
     il=ILConfig(iterations=3),
     rl=RLConfig(iterations=3, reward="focal_soft"),
 )
@@ -161,10 +164,32 @@ def devices_run(setup: TrainSetup, out: Path, process_run: Path | None) -> dict:
     return report
 
 
+def sigterm_to_process_1_after_the_first_chunk(run_chunk):
+    """`run_chunk` that, on process 1 only, sends this process SIGTERM after its first call."""
+    calls = []
+
+    def run(*args, **kwargs):
+        result = run_chunk(*args, **kwargs)
+        if not calls and jax.process_index() == 1:
+            os.kill(os.getpid(), signal.SIGTERM)
+        calls.append(1)
+        return result
+
+    return run
+
+
 def process_run(setup: TrainSetup, out: Path) -> None:
     loop = dataclasses.replace(LOOP, distributed=True)
+    train_loop.run_chunk = sigterm_to_process_1_after_the_first_chunk(train_loop.run_chunk)
     trainer = make_train(CONFIG, setup, out / "run", loop=loop)
-    result = trainer(resume=False)
+    try:
+        trainer(resume=False)
+        stop = {"stopped": False}
+    except faults.Stopped as stopped:
+        saved = faults.last_complete_step(out / "run" / "checkpoints")
+        stop = {"step": stopped.step, "signal": stopped.signal.name, "saved": saved}
+    (out / f"stop_{jax.process_index()}.json").write_text(json.dumps(stop))
+    result = trainer(resume=True)
     params = leaves(result.runner.params)
     np.savez(out / f"params_{jax.process_index()}.npz", **{str(i): x for i, x in enumerate(params)})
     print(f"process {jax.process_index()} of {jax.process_count()}: {len(params)} arrays")
@@ -175,11 +200,11 @@ def main() -> None:
     out.mkdir(parents=True, exist_ok=True)
     if MODE == "devices":
         extra = Path(sys.argv[4]) if len(sys.argv) > 4 else None
-        report = devices_run(tiny_setup(world), out, extra)
+        report = devices_run(tiny_world.tiny_setup(world), out, extra)
         (out / "report.json").write_text(json.dumps(report, indent=2))
     else:
         # `make_train` starts `jax.distributed`; the data is loaded on the host before that.
-        process_run(tiny_setup(world), out)
+        process_run(tiny_world.tiny_setup(world), out)
 
 
 if __name__ == "__main__":

@@ -126,6 +126,18 @@ def test_two_processes_train_in_lockstep_like_one(report):
     assert report["process_checkpoint_on_1_device"]  # orbax wrote one checkpoint, whole
 
 
+def test_a_signal_to_one_process_stops_every_process_at_the_same_step(report):
+    """Process 1 alone got SIGTERM during the first chunk: both processes stopped after it with
+    the checkpoint of that step (saved together), and only process 0 said so. The resumed run
+    is the one `test_two_processes_train_in_lockstep_like_one` compares with one device."""
+    processes = report["out"] / "processes"
+    stops = [json.loads((processes / f"stop_{p}.json").read_text()) for p in (0, 1)]
+    assert stops == [{"step": 3, "signal": "SIGTERM", "saved": 3}] * 2
+    assert "stopped at step 3 (SIGTERM): resume with" in report["process_logs"][0]
+    assert "stopped at step" not in report["process_logs"][1]
+    assert "resuming from checkpoint step 3" in report["process_logs"][1]
+
+
 def test_one_device_is_left_alone():
     mesh = sharding.make_mesh()
     assert sharding.describe(mesh) == f"devices: 1 x {jax.devices()[0].platform}, mesh data=1"
