@@ -101,9 +101,11 @@ def _records(out):
 
 
 def _assert_same_run(resumed, out, reference):
+    """`resumed` (and its metrics log in `out`) is the uninterrupted run, number for number;
+    its history starts with the validations logged before it resumed."""
     result, records = reference
     _params_equal(resumed.runner.params, result.runner.params)
-    assert resumed.history[-1] == result.history[-1]
+    assert resumed.history == result.history
     assert _records(out) == records
 
 
@@ -211,6 +213,9 @@ def test_sigterm_and_sigint_save_say_how_to_resume_and_resuming_gives_the_same_r
         resumed = make_train(TINY, tiny_setup, out, loop=LOOP)(resume=True)
         assert int(resumed.runner.step) == 15
         _assert_same_run(resumed, out, reference)
+    # A run stopped after its last chunk resumes with nothing to train and the same history.
+    again = make_train(TINY, tiny_setup, out, loop=LOOP)(resume=True)
+    _assert_same_run(again, out, reference)
 
 
 def test_same_seed_same_metrics_and_one_compile_per_phase(tiny_setup):

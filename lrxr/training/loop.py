@@ -34,7 +34,7 @@ from lrxr import evaluation, faults, sharding
 from lrxr.checkpoint import Checkpointer
 from lrxr.data.batching import PaddingBudget, make_batch
 from lrxr.data.vocab import Vocab
-from lrxr.metrics_log import MetricsLogger, Progress
+from lrxr.metrics_log import MetricsLogger, Progress, read_jsonl
 from lrxr.policy import PolicyConfig, init_policy, make_policy
 from lrxr.rollout import Policy
 from lrxr.tables import format_table
@@ -58,6 +58,7 @@ __all__ = [
     "episode_weights",
     "evaluate_split",
     "initial_runner",
+    "logged_validations",
     "make_train",
     "seed_keys",
     "seed_mean",
@@ -120,6 +121,7 @@ class TrainResult:
     runner: RunnerState
     graphdef: Any
     history: list[dict]  # one record per validation: step, phase, "split/metric" values
+    # (a resumed run's starts with those its metrics log holds from before its checkpoint)
     best_step: int | None
     out_dir: Path | None
     seconds: float
@@ -343,6 +345,8 @@ def make_train(
                     tensorboard=loop.tensorboard,
                 )
         history: list[dict] = []
+        if out is not None and resume:  # the validations logged before its checkpoint
+            history = logged_validations(out / "metrics.jsonl", steps_done(runner))
         progress = Progress(
             total=total,
             desc="train",
@@ -426,6 +430,19 @@ def make_train(
         initial_params=initial_params,
         eval_policy=eval_policy,
     )
+
+
+def logged_validations(path: Path, up_to: int) -> list[dict]:
+    """The validations of a run's metrics log (`path`) up to step `up_to`, as
+    `TrainResult.history` records: where a resumed run's history starts, so that it is the
+    uninterrupted run's (one stopped at its last step has no validation left to run)."""
+    if not path.exists():
+        return []
+    return [
+        {"step": r["step"], "phase": r["phase"].removesuffix("/eval"), **r["metrics"]}
+        for r in read_jsonl(path)
+        if r["phase"].endswith("/eval") and r["step"] <= up_to
+    ]
 
 
 def stack_seeds(trees: Sequence[Any]):
