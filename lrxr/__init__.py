@@ -16,8 +16,8 @@ The submodules, each one concept (see docs/architecture.md):
   (`training.updates`) and the host training loop (`training.loop`).
 - `lrxr.evaluate`: scoring anyone's predictions (`python -m lrxr.evaluate`, `lrxr-eval`) and
   writing R2R test-server submissions.
-- `lrxr.checkpoint`, `lrxr.metrics_log`, `lrxr.tables`, `lrxr.config`, `lrxr.plots`:
-  infrastructure.
+- `lrxr.checkpoint`, `lrxr.metrics_log`, `lrxr.faults`, `lrxr.tables`, `lrxr.config`,
+  `lrxr.plots`: infrastructure (`faults`: failed writes as one line, SIGTERM / SIGINT stops).
 - `lrxr.synthetic`: the generated Landmark world used by the quickstart and the tests.
 
 Submodules are imported on first use (`lrxr.metrics` works after `import lrxr`).
@@ -35,6 +35,7 @@ __all__ = [
     "env",
     "evaluate",
     "evaluation",
+    "faults",
     "features",
     "graphs",
     "metrics",
