@@ -85,6 +85,14 @@ program (`run_seeds_chunk`, what `TrainConfig.seeds` runs) against `S` sequentia
 single-seed chunk, timed in the same process and alternating: `episodes_per_s_per_seed` and
 `vs_sequential` = `S` x (single-seed time) / (`S`-seed time).
 
+Matmuls (every row, the seeds rows too; `_flops.throughput`): `gflop_per_update`, the update's
+matmul FLOPs counted from the traced chunk (every `dot_general` of the jaxpr, forward and
+backward, scan bodies times their lengths, a `cond` at its costliest branch), `gflops` achieved,
+the float32 matmul rate this process measures at the row's three largest dot shapes
+(`shape_gflops`, FLOP-weighted) and at 1024^3 (`peak_gflops`), and `fraction_of_peak` /
+`fraction_of_shape_rate`, the achieved rate over each. The quickstart-size update paired against
+another checkout is `benchmarks/paired.py`.
+
 Shared machines: `cpu_cores_used` is the process's CPU seconds per wall second in the timed
 call (XLA uses every core when it gets them) and `load_1m` the load average at the row's start;
 a core count well under `os.cpu_count()` means other work took the rest and the rates are low.
@@ -109,28 +117,24 @@ sys.path.insert(0, str(Path(__file__).resolve().parent))
 import jax  # noqa: E402
 import numpy as np  # noqa: E402
 from _common import data_dir, print_table, write_json  # noqa: E402
+from _flops import throughput  # noqa: E402
 from _profile import profile_call, top_ops  # noqa: E402
-from flax import nnx  # noqa: E402
+from _quickstart import init_params, quickstart_data  # noqa: E402
 
-from experiments import quickstart  # noqa: E402
 from lrxr import sharding  # noqa: E402
 from lrxr.data import (  # noqa: E402
     PaddingBudget,
     build_vocab,
-    complete_pairs,
     load_r2r,
-    sub_pairs,
 )
 from lrxr.data.batching import make_batch  # noqa: E402
 from lrxr.features import FeatureTable  # noqa: E402
 from lrxr.features.table import table_rows  # noqa: E402
 from lrxr.graphs import load_graphs  # noqa: E402
 from lrxr.policy import (  # noqa: E402
-    Follower,
     PolicyConfig,
     attention_rollout,
     count_parameters,
-    init_policy,
     make_policy,
 )
 from lrxr.rollout import jit_rollout  # noqa: E402
@@ -150,6 +154,17 @@ ENVDROP_S_PER_UPDATE = 2.33
 ENVDROP_BATCH = 64
 
 VISUAL_SIZE, ANGLE_REPEAT, MAX_TOKENS, MAX_STEPS = 2048, 32, 80, 20
+
+
+# What every row says about its matmuls (`_flops.throughput`).
+MATMUL_COLUMNS = (
+    "gflop_per_update",
+    "gflops",
+    "shape_gflops",
+    "peak_gflops",
+    "fraction_of_peak",
+    "fraction_of_shape_rate",
+)
 
 
 @dataclasses.dataclass(frozen=True)
@@ -273,13 +288,6 @@ def load_data(root: Path):
 # ----------------------------------------------------------------------------- one row
 
 
-def init_params(key, config: PolicyConfig):
-    """`(graphdef, params)` with a compiled initialisation (eager NNX init is slow on CPU)."""
-    graphdef = nnx.split(nnx.eval_shape(lambda: Follower(config, rngs=nnx.Rngs(0))), nnx.Param)[0]
-    params = jax.jit(lambda k: init_policy(k, config)[1])(key)
-    return graphdef, params
-
-
 def measure(
     name: str,
     size: Size,
@@ -333,10 +341,12 @@ def measure(
             raise RuntimeError(f"{name}/{phase}: non-finite loss {info['loss']}")
         if paired is not None:
             paired(iterations)
+    inputs = dict(graphs=graphs, features=features, data=data)
+    chunk = functools.partial(train_lib.run_chunk, **static)
+    matmuls = throughput(chunk, runner, remaining, updates=iterations, seconds=best, **inputs)
     ops = None
     if profile is not None:
         trace_dir = profile / f"{name}_{phase}"
-        inputs = dict(graphs=graphs, features=features, data=data)
         profile_call(functools.partial(compiled, runner, remaining, **inputs), trace_dir)
         hlo_text = compiled.as_text()
         (trace_dir / "compiled_hlo.txt").write_text(hlo_text)
@@ -362,6 +372,7 @@ def measure(
         "device_peak_gb": device_peak_gb(),
         "load_1m": load,
         "cpu_cores_used": cpu_share,
+        **matmuls,
         "loss": float(np.mean(np.asarray(info["loss"]))),
         "iterations": iterations,
         "note": size.note,
@@ -518,20 +529,6 @@ def measure_attention(
 # ----------------------------------------------------------------------------- seeds
 
 
-def quickstart_data():
-    """The quickstart's world, data, policy and training config (`experiments.quickstart`)."""
-    config = quickstart.QuickstartConfig()
-    _, graphs, features, splits = quickstart.load_world(config, log=lambda message: None)
-    train = splits["train"]
-    sources = {"sub": sub_pairs(train, graphs=graphs), "complete": complete_pairs(train)}
-    vocab = build_vocab([e.instruction for e in train], min_count=config.min_word_count)
-    episodes = [e for group in sources.values() for e in group]
-    budget = PaddingBudget.from_episodes(episodes, vocab)
-    data = train_lib.make_train_data(make_batch(episodes, graphs, vocab, budget))
-    policy = quickstart.data_policy(config, len(vocab.words), features.feature_size)
-    return config, jax.device_put(graphs), jax.device_put(features), data, policy
-
-
 def measure_seeds(seed_counts, phases, *, iterations: int, repeats: int) -> list[dict]:
     """Per phase and seed count `S`: one chunk of `S` runs as one vmapped program
     (`run_seeds_chunk`; `S = 1` is the plain `run_chunk`) against `S` sequential runs of the
@@ -545,7 +542,7 @@ def measure_seeds(seed_counts, phases, *, iterations: int, repeats: int) -> list
     remaining = np.int32(iterations)
     rows = []
     for phase in phases:
-        compiled, runners = {}, {}
+        compiled, runners, chunks = {}, {}, {}
         for count in sorted(set(seed_counts) | {1}):
             params = [init_params(jax.random.key(s), policy_config)[1] for s in range(count)]
             keys = [jax.random.key(100 + s) for s in range(count)]
@@ -557,6 +554,7 @@ def measure_seeds(seed_counts, phases, *, iterations: int, repeats: int) -> list
                     jax.numpy.stack(keys), stack_seeds(params), train_config
                 )
                 chunk = train_lib.run_seeds_chunk
+            chunks[count] = functools.partial(chunk, phase=phase, config=train_config, **context)
             start = time.perf_counter()
             compiled[count] = chunk.lower(
                 runner, remaining, phase=phase, config=train_config, **context
@@ -576,6 +574,9 @@ def measure_seeds(seed_counts, phases, *, iterations: int, repeats: int) -> list
                 runners[count] = (runner, compile_s)  # the chunk donates its input runner
         for count in seed_counts:
             sequential = count * best[1]
+            matmuls = throughput(
+                chunks[count], runners[count][0], remaining, updates=iterations, seconds=best[count]
+            )
             rows.append(
                 {
                     "phase": phase,
@@ -586,6 +587,7 @@ def measure_seeds(seed_counts, phases, *, iterations: int, repeats: int) -> list
                     "episodes_per_s_per_seed": train_config.batch_size * iterations / best[count],
                     "sequential_s_per_update": sequential / iterations,
                     "vs_sequential": sequential / best[count],
+                    **{k: matmuls[k] for k in MATMUL_COLUMNS},
                     "load_1m": load,
                 }
             )
@@ -765,6 +767,7 @@ def main() -> None:
         "vs_pytorch",
         "peak_rss_gb",
         "row_gb",
+        *MATMUL_COLUMNS,
         "cpu_cores_used",
         "load_1m",
     ]
