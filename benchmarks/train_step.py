@@ -80,7 +80,7 @@ recording attention is an inspection path, so the training programs must not cha
 same fingerprint in another checkout to compare). `--phases ""` skips the training rows.
 
 Seeds (`--seeds 1,2,4`, one more table): at the quickstart's
-sizes (its world, model, batch 64 and 14 steps), one chunk of `S` runs trained as one
+sizes (its world, model, batch 64 and 14 steps), one chunk of `S` runs trained as one vmapped
 program (`run_seeds_chunk`, what `TrainConfig.seeds` runs) against `S` sequential runs of the
 single-seed chunk, timed in the same process and alternating: `episodes_per_s_per_seed` and
 `vs_sequential` = `S` x (single-seed time) / (`S`-seed time).
@@ -530,7 +530,7 @@ def measure_attention(
 
 
 def measure_seeds(seed_counts, phases, *, iterations: int, repeats: int) -> list[dict]:
-    """Per phase and seed count `S`: one chunk of `S` runs as one program
+    """Per phase and seed count `S`: one chunk of `S` runs as one vmapped program
     (`run_seeds_chunk`; `S = 1` is the plain `run_chunk`) against `S` sequential runs of the
     single-seed chunk, timed in the same process, the two alternating `repeats` times (best
     kept)."""
@@ -626,7 +626,7 @@ def main() -> None:
     parser.add_argument(
         "--seeds",
         default="",
-        help="comma-separated seed counts, e.g. 1,2,4: also time S seeds as one program "
+        help="comma-separated seed counts, e.g. 1,2,4: also time S seeds as one vmapped program "
         "against S sequential runs at the quickstart's sizes (a third table)",
     )
     parser.add_argument("--json", help="write the table here as a list of rows")
@@ -807,7 +807,7 @@ def main() -> None:
             iterations=args.iterations,
             repeats=args.repeats,
         )
-        print("\nseeds as one program vs sequential runs (the quickstart's sizes):")
+        print("\nseeds as one vmapped program vs sequential runs (the quickstart's sizes):")
         print_table(seed_rows, list(seed_rows[0]))
         rows += seed_rows
     write_json(args.json, rows)
