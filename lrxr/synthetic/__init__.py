@@ -15,11 +15,12 @@ own, 3 terse whole-path wordings each); `lrxr.synthetic.domain.domain_statistics
 measures the gap. `domain` is imported by its own name, not re-exported here: it reads through
 `lrxr.data` and `lrxr.graphs`, which import JAX, and `import lrxr.synthetic` stays NumPy-only.
 
-Modules: `layout` (rooms, doors, viewpoints, edges, stairs), `objects` (named objects), `features`
-(synthetic panoramic features), `instructions` (templated Landmark-style sub-instructions),
-`episodes` (reference paths, landmark segmentation), `r2r_style` (the R2R-style paths and
-templates), `world` (config, houses, episodes: the world in memory), `files` (the real file
-formats, the manifest, the cache), `domain` (the two families' statistics and overlap).
+Modules: `layout` (rooms, doors, viewpoints, edges, stairs), `sight` (rays and line of sight on
+a plan), `objects` (named objects), `features` (synthetic panoramic features), `instructions`
+(templated Landmark-style sub-instructions), `episodes` (reference paths, landmark
+segmentation), `r2r_style` (the R2R-style paths and templates), `world` (config, houses,
+episodes: the world in memory), `files` (the real file formats, the manifest, the cache),
+`domain` (the two families' statistics and overlap).
 """
 
 from lrxr.synthetic.episodes import SyntheticEpisode

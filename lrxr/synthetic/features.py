@@ -28,8 +28,9 @@ from __future__ import annotations
 
 import numpy as np
 
-from lrxr.synthetic.layout import ROOM_TYPES, Layout, line_of_sight, march
+from lrxr.synthetic.layout import ROOM_TYPES, Layout
 from lrxr.synthetic.objects import OBJECT_NAMES, PlacedObject
+from lrxr.synthetic.sight import line_of_sight, march
 
 __all__ = [
     "CONCEPTS",

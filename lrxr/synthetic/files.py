@@ -38,8 +38,9 @@ import numpy as np
 
 from lrxr.synthetic.episodes import SyntheticEpisode
 from lrxr.synthetic.features import CONCEPTS
-from lrxr.synthetic.layout import Layout, line_of_sight
+from lrxr.synthetic.layout import Layout
 from lrxr.synthetic.objects import object_of_viewpoint
+from lrxr.synthetic.sight import line_of_sight
 from lrxr.synthetic.world import SPLITS, VERSION, House, World, WorldConfig, build_world
 
 __all__ = [

@@ -16,11 +16,9 @@ from lrxr.synthetic.layout import (
     ROOM_TYPES,
     check_layout,
     generate_layout,
-    line_of_sight,
-    march,
     random_scan_id,
-    room_at,
 )
+from lrxr.synthetic.sight import line_of_sight, march, room_at
 
 
 def _layout(seed: int, **kw):
