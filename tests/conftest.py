@@ -3,6 +3,8 @@
 from __future__ import annotations
 
 import os
+import shutil
+import tempfile
 from pathlib import Path
 
 import pytest
@@ -11,9 +13,28 @@ import pytest
 # time that dominates this suite on a 2-core CPU. Set XLA_FLAGS yourself to override.
 os.environ.setdefault("XLA_FLAGS", "--xla_backend_optimization_level=0")
 
+# Compiling dominates this suite, and many tests (and the processes they start: sharding
+# workers, notebook kernels, pytest-xdist workers) build the same programs. One persistent
+# compilation cache per test run serves them all; it is a fresh folder each run (so nothing
+# leaks between runs) unless JAX_COMPILATION_CACHE_DIR is already set, and the run that made
+# it removes it. Set before JAX is imported, inherited by every subprocess.
+_OWN_CACHE = "JAX_COMPILATION_CACHE_DIR" not in os.environ
+if _OWN_CACHE:
+    os.environ["JAX_COMPILATION_CACHE_DIR"] = tempfile.mkdtemp(prefix="lrxr-test-jax-cache-")
+os.environ.setdefault("JAX_PERSISTENT_CACHE_MIN_COMPILE_TIME_SECS", "0.2")
+
 # After XLA_FLAGS is set: importing lrxr imports jax.
+import jax  # noqa: E402
+
 from lrxr.data.location import NO_DATA_MESSAGE, find_data_dir  # noqa: E402
 from lrxr.graphs import load_graphs  # noqa: E402
+
+# The environment reaches JAX only if nothing imported it first (a plugin may have).
+jax.config.update("jax_compilation_cache_dir", os.environ["JAX_COMPILATION_CACHE_DIR"])
+jax.config.update(
+    "jax_persistent_cache_min_compile_time_secs",
+    float(os.environ["JAX_PERSISTENT_CACHE_MIN_COMPILE_TIME_SECS"]),
+)
 
 
 @pytest.fixture(scope="session")
@@ -31,3 +52,8 @@ def data_dir() -> Path:
 def real_graphs(data_dir):
     """All 90 real scans as one `GraphSet` (loaded once per test session)."""
     return load_graphs(data_dir / "connectivity")
+
+
+def pytest_unconfigure(config):
+    if _OWN_CACHE:
+        shutil.rmtree(os.environ["JAX_COMPILATION_CACHE_DIR"], ignore_errors=True)
