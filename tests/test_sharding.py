@@ -38,7 +38,10 @@ def _free_port() -> int:
 
 def _env(**extra) -> dict:
     env = dict(os.environ, PYTHONPATH=f"{ROOT}{os.pathsep}{os.environ.get('PYTHONPATH', '')}")
-    env.pop("XLA_FLAGS", None)
+    # The workers choose their device count (`jax_num_cpu_devices`); the other flags (the
+    # suite's cheap compiles: 40% less CPU for the workers) stay.
+    flags = [f for f in env.get("XLA_FLAGS", "").split() if "device_count" not in f]
+    env["XLA_FLAGS"] = " ".join(flags)
     return {**env, **extra}
 
 
