@@ -58,6 +58,7 @@ def _params_equal(a, b):
 
 
 def test_resume_after_a_crash_ends_with_the_same_parameters(tiny_setup, tmp_path, capsys):
+    compiled_before = train_lib.run_chunk._cache_size()
     uninterrupted = make_train(TINY, tiny_setup, tmp_path / "a", loop=LOOP)(resume=True)
     assert (
         f"no checkpoint in {tmp_path / 'a' / 'checkpoints'}: starting fresh"
@@ -81,6 +82,8 @@ def test_resume_after_a_crash_ends_with_the_same_parameters(tiny_setup, tmp_path
     )
     # The final validation is the same number too (one per phase end: IL at 10, RL at 15).
     assert resumed.history[-1] == uninterrupted.history[-1]
+    # A restored runner is placed like a fresh one: the three runs share one IL and one RL chunk.
+    assert train_lib.run_chunk._cache_size() - compiled_before <= 2
 
 
 # ------------------------------------------------------------------ faults during a run

@@ -321,7 +321,12 @@ def make_train(
             runner = jax.tree.map(jnp.copy, start)  # `run_chunk` donates its runner
         else:
             runner = initial_runner(config, initial_params, key)
-        runner = sharding.replicate(runner, mesh)
+        # Committed to its device(s), as a restored runner is: `jit` keys on committedness, so
+        # a fresh and a resumed run then share one compiled chunk instead of compiling twice.
+        if mesh.size > 1:
+            runner = sharding.replicate(runner, mesh)
+        else:
+            runner = jax.device_put(runner, mesh.devices.flat[0])
         checkpointer = logger = None
         if out is not None:
             checkpointer = Checkpointer(
