@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import collections
 import os
 import shutil
 import tempfile
@@ -52,6 +53,14 @@ def data_dir() -> Path:
 def real_graphs(data_dir):
     """All 90 real scans as one `GraphSet` (loaded once per test session)."""
     return load_graphs(data_dir / "connectivity")
+
+
+def pytest_collection_modifyitems(config, items):
+    """Modules with the most `slow` tests first (collection order otherwise): pytest-xdist hands
+    whole modules to its workers in this order, so the long ones start early on different
+    workers and the short ones fill in behind them."""
+    slow = collections.Counter(item.path for item in items if item.get_closest_marker("slow"))
+    items.sort(key=lambda item: -slow[item.path])
 
 
 def pytest_unconfigure(config):

@@ -57,6 +57,7 @@ def _params_equal(a, b):
     chex.assert_trees_all_equal(jax.device_get(a), jax.device_get(b))
 
 
+@pytest.mark.slow
 def test_resume_after_a_crash_ends_with_the_same_parameters(tiny_setup, tmp_path, capsys):
     compiled_before = train_lib.run_chunk._cache_size()
     uninterrupted = make_train(TINY, tiny_setup, tmp_path / "a", loop=LOOP)(resume=True)
@@ -200,6 +201,7 @@ def _signalled_workers(world, outs: dict[int, Path]) -> dict[int, tuple[int, str
     return {signum: (statuses[signum], logs[signum].read_text()) for signum in procs}
 
 
+@pytest.mark.slow
 def test_sigterm_and_sigint_save_say_how_to_resume_and_resuming_gives_the_same_run(
     tiny_world_dir, tiny_setup, reference, tmp_path
 ):
@@ -232,6 +234,7 @@ def test_same_seed_same_metrics_and_one_compile_per_phase(tiny_setup):
     assert train_lib.run_chunk._cache_size() - before <= 2
 
 
+@pytest.mark.slow
 def test_imitation_loss_decreases_on_a_fixed_dataset(tiny_setup):
     config = dataclasses.replace(
         TINY,
@@ -268,6 +271,7 @@ def test_imitation_loss_decreases_on_a_fixed_dataset(tiny_setup):
     assert losses[2] < losses[0] * 0.8, losses
 
 
+@pytest.mark.slow
 @pytest.mark.parametrize("phase", ["il", "rl"])
 def test_rematerialised_rollout_gives_the_same_loss_and_gradient(tiny_setup, phase):
     """TrainConfig.remat recomputes each rollout step in the backward pass instead of storing
@@ -402,6 +406,7 @@ def _seed_slice(tree, s):
     return jax.tree.map(lambda x: np.asarray(x)[s], jax.device_get(tree))
 
 
+@pytest.mark.slow
 def test_seeds_train_as_one_program_and_each_matches_its_single_run(tiny_setup, tmp_path):
     """`seeds=2` trains the runs of seeds 0 and 1 together: each seed's parameters are its
     single run's to float tolerance (batched matmuls accumulate in another order: about 1e-6
@@ -428,6 +433,7 @@ def test_seeds_train_as_one_program_and_each_matches_its_single_run(tiny_setup, 
     assert {"loss", "loss/seed0", "loss/seed1"} <= set(logged[0]["metrics"])
 
 
+@pytest.mark.slow
 def test_seeds_resume_exactly_and_one_seed_is_the_single_run(tiny_setup, tmp_path):
     config = dataclasses.replace(TINY, seeds=2)
     saving = dataclasses.replace(LOOP, save_every=5)

@@ -29,6 +29,7 @@ def _check_results(path, numbers, metrics, seeds):
     return saved
 
 
+@pytest.mark.slow
 def test_table3_fast_runs_every_model_then_reads_them_back(tmp_path, monkeypatch, capsys):
     monkeypatch.setenv("LRXR_CACHE_DIR", str(tmp_path / "cache"))
     out = tmp_path / "table3"
@@ -61,6 +62,7 @@ def test_table3_fast_runs_every_model_then_reads_them_back(tmp_path, monkeypatch
     assert "written with another config" in capsys.readouterr().err
 
 
+@pytest.mark.slow
 def test_table2_fast_has_every_model_and_the_paper_numbers(tmp_path, monkeypatch):
     monkeypatch.setenv("LRXR_CACHE_DIR", str(tmp_path / "cache"))
     out = tmp_path / "table2"

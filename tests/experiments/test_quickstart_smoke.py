@@ -8,6 +8,7 @@ import math
 
 import chex
 import jax
+import pytest
 
 from experiments import quickstart
 from lrxr.checkpoint import Checkpointer, read_config
@@ -16,6 +17,7 @@ from lrxr.synthetic import WorldConfig
 from lrxr.training.updates import ILConfig, RLConfig
 
 
+@pytest.mark.slow
 def test_tiny_quickstart_runs_end_to_end(tmp_path, monkeypatch):
     monkeypatch.setenv("LRXR_CACHE_DIR", str(tmp_path / "cache"))
     base = quickstart.QuickstartConfig()

@@ -3,16 +3,22 @@ and the exported submissions pass `lrxr.evaluate` with exactly the evaluator's n
 
 from __future__ import annotations
 
+import dataclasses
 import json
 import math
+
+import pytest
 
 from experiments import r2r
 
 
+@pytest.mark.slow
 def test_fast_run_tables_and_round_tripping_export(data_dir, tmp_path):
-    results = r2r.run(
-        r2r.fast_config(), data_dir, tmp_path / "run", export_dir=tmp_path / "export", log=print
-    )
+    # Batch 16, not the fast run's 64: a quarter of the training time, and every row, metric and
+    # export checked below is there at any batch size.
+    fast = r2r.fast_config()
+    config = dataclasses.replace(fast, train=dataclasses.replace(fast.train, batch_size=16))
+    results = r2r.run(config, data_dir, tmp_path / "run", export_dir=tmp_path / "export", log=print)
     agents = {"lrxr (geometric, IL+RL)", "shortest path (teacher)", "always STOP"}
     assert agents < set(results["r2r"]) and agents < set(results["fgr2r"])
     for agent, splits in results["r2r"].items():

@@ -38,6 +38,7 @@ def _check(out, name, numbers, metrics):
     return saved, markdown
 
 
+@pytest.mark.slow
 def test_table3_real_fast_trains_evaluates_and_writes(real_dir, tmp_path):
     out = tmp_path / "table3"
     args = [*FLAGS, *GLOVE, "--data-dir", str(real_dir), "--models", "7", "--out", str(out)]
@@ -49,6 +50,7 @@ def test_table3_real_fast_trains_evaluates_and_writes(real_dir, tmp_path):
     assert any("word embeddings from glove.6B.300d.txt" in n for n in saved["notes"])
 
 
+@pytest.mark.slow
 def test_table2_real_fast_reads_rxr_english_only(real_dir, tmp_path):
     out = tmp_path / "table2"
     args = [*FLAGS, "--real.embeddings", "random", "--data-dir", str(real_dir), "--models", "5"]

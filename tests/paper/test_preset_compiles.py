@@ -8,6 +8,7 @@ from pathlib import Path
 
 import jax
 import numpy as np
+import pytest
 from flax import nnx
 
 from experiments import table3
@@ -35,6 +36,7 @@ def _abstract(tree, leading: int | None = None):
     return jax.tree.map(spec, tree)
 
 
+@pytest.mark.slow
 def test_paper_preset_il_and_rl_programs_compile():
     config = paper_config()
     assert (config.train.batch_size, config.train.learning_rate) == (100, 1e-4)
