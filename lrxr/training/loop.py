@@ -319,8 +319,8 @@ def make_train(
         started = time.perf_counter()
         if start is not None:
             runner = jax.tree.map(jnp.copy, start)  # `run_chunk` donates its runner
-        else:
-            runner = initial_runner(config, initial_params, key)
+        else:  # a copy: the chunks donate the runner, and the trainer may be called again
+            runner = initial_runner(config, jax.tree.map(jnp.copy, initial_params), key)
         # Committed to its device(s), as a restored runner is: `jit` keys on committedness, so
         # a fresh and a resumed run then share one compiled chunk instead of compiling twice.
         if mesh.size > 1:

@@ -7,7 +7,7 @@ import math
 
 import pytest
 
-from experiments import table2, table3
+from experiments import curves, table2, table3
 from lrxr.config import ConfigError
 from lrxr.paper.tables import parse_models
 
@@ -60,6 +60,39 @@ def test_table3_fast_runs_every_model_then_reads_them_back(tmp_path, monkeypatch
         table3.main(table3.TABLE, [*args, "--train.il.iterations", "30"], description="")
     assert exit_info.value.code == 2
     assert "written with another config" in capsys.readouterr().err
+
+
+@pytest.mark.slow
+def test_curves_fast_train_il_then_rl_from_its_checkpoint_then_read_back(
+    tmp_path, monkeypatch, capsys
+):
+    # The table's --fast shapes and schedule (IL 20, RL 10, 2 seeds): after the table3 test
+    # in this module, the same compiled programs serve it.
+    monkeypatch.setenv("LRXR_CACHE_DIR", str(tmp_path / "cache"))
+    out, results = tmp_path / "runs", tmp_path / "curves"
+    args = ["--fast", "--il-models", "13", "--rl-rewards", "focal_soft", "--seeds", "2"]
+    args += ["--every", "10", "--window", "20", "--il-cap", "20", "--rl-cap", "10"]
+    args += ["--out", str(out), "--results", str(results)]
+    assert curves.main(args) == 0
+    saved = json.loads((results / "curves.json").read_text())
+    assert (saved["il_schedule"], saved["rl_schedule"]) == (20, 10)  # capped
+    il, rl = saved["curves"]["il13"], saved["curves"]["rl13_focal_soft"]
+    assert [r["step"] for r in il["records"]] == [10, 20]
+    assert [r["step"] for r in rl["records"]] == [30] and rl["start"] == 20
+    for record in il["records"] + rl["records"]:
+        for split in ("val_seen", "val_unseen"):
+            for metric in curves.METRICS:
+                values = [record[f"{split}/{metric}/seed{s}"] for s in range(2)]
+                assert record[f"{split}/{metric}"] == pytest.approx(sum(values) / 2)
+    assert (results / "curves.png").stat().st_size > 10_000
+    assert (
+        "Schedule for the tables: IL 20 updates, RL 10 updates"
+        in (results / "curves.md").read_text()
+    )
+    capsys.readouterr()
+    assert curves.main(args) == 0  # finished curves are read back, not retrained
+    printed = capsys.readouterr().out
+    assert "il13: read back" in printed and "rl13_focal_soft: read back" in printed
 
 
 @pytest.mark.slow
