@@ -177,6 +177,7 @@ class _ReinitScores:
     def __init__(self, graphs, device_graphs, threshold: float):
         self.graphs, self.device_graphs, self.threshold = graphs, device_graphs, threshold
         self.sub_ndtw, self.sub_sdtw, self.failures, self.landmarks, self.goals = [], [], [], [], []
+        self.ndtw_sums, self.sdtw_sums = [], []
         self.ids, self.trajectories, self.segments, self.failure_log = [], [], [], []
 
     def add(self, chunk, batch, final) -> None:
@@ -188,6 +189,9 @@ class _ReinitScores:
         mask = record.sub_mask[:n]
         self.sub_ndtw.append(record.sub_ndtw[:n][mask])
         self.sub_sdtw.append(record.sub_sdtw[:n][mask])
+        # Per-episode sums (zero beyond the mask), so that SA / SSA pool again from episodes.
+        self.ndtw_sums.append(record.sub_ndtw[:n].sum(axis=1, dtype=np.float64))
+        self.sdtw_sums.append(record.sub_sdtw[:n].sum(axis=1, dtype=np.float64))
         self.failures.append(record.failures[:n])
         self.landmarks.append(batch.landmark_count[:n])
         self.goals.append(record.reached_goal[:n])
@@ -215,7 +219,8 @@ class _ReinitScores:
         ndtw_all = np.concatenate(self.sub_ndtw) if self.sub_ndtw else np.zeros(0)
         sdtw_all = np.concatenate(self.sub_sdtw) if self.sub_sdtw else np.zeros(0)
         fail_all = np.concatenate(self.failures) if self.failures else np.zeros(0, int)
-        landmarks = int(np.concatenate(self.landmarks).sum()) if self.landmarks else 0
+        per_landmarks = _joined(self.landmarks, int)
+        landmarks = int(per_landmarks.sum())
         summary = {
             "sa": float(ndtw_all.mean()) if ndtw_all.size else float("nan"),
             "ssa": float(sdtw_all.mean()) if sdtw_all.size else float("nan"),
@@ -224,13 +229,23 @@ class _ReinitScores:
             "landmarks": float(landmarks),
             "goal_rate": float(np.concatenate(self.goals).mean()) if self.goals else float("nan"),
         }
+        per_episode = {
+            "failures": fail_all,
+            "landmarks": per_landmarks,
+            "sub_ndtw_sum": _joined(self.ndtw_sums, float),
+            "sub_sdtw_sum": _joined(self.sdtw_sums, float),
+        }
         return EvalResult(
             summary,
-            {"failures": fail_all},
+            per_episode,
             self.ids,
             self.trajectories,
             extra={"segments": self.segments, "failures": self.failure_log},
         )
+
+
+def _joined(parts: list[np.ndarray], dtype) -> np.ndarray:
+    return np.concatenate(parts) if parts else np.zeros(0, dtype)
 
 
 def evaluate_reinit(
@@ -261,7 +276,10 @@ def evaluate_reinit(
       per landmark), `landmarks`, and `goal_rate` (episodes whose last landmark was reached by
       STOP). `extra["segments"]` holds, per episode, the predicted sub-trajectories (viewpoint
       ids) and `extra["failures"]` the failed landmark indices with the viewpoints where each
-      failure happened (for plots).
+      failure happened (for plots). `per_episode` holds, per episode, `failures`, `landmarks`
+      (its sub-trajectories) and `sub_ndtw_sum` / `sub_sdtw_sum` (the sums of its
+      sub-trajectories' nDTW / SDTW): SA is `sub_ndtw_sum.sum() / landmarks.sum()`, so a
+      resample of episodes pools exactly as the split does (`lrxr.stats`).
     """
     rules = reinit.Reinitialization(patience=patience, threshold=options.pop("threshold", 3.0))
     device_graphs = options.pop("device_graphs", None)

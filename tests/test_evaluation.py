@@ -97,6 +97,33 @@ def test_always_stop_fails_exactly_the_far_landmarks(real_graphs, fgr2r_val_seen
     assert expected.sum() > 0
 
 
+def test_reinit_per_episode_sums_pool_back_to_the_split_metrics(real_graphs, fgr2r_val_seen):
+    # A random walker: partial nDTW and some failures, so that every sum is non-trivial.
+    episodes, vocab, budget = fgr2r_val_seen
+    result = evaluation.evaluate_reinit(
+        jax.random.key(3),
+        baselines.uniform_random_policy,
+        None,
+        real_graphs,
+        None,
+        episodes[:200],
+        vocab,
+        budget,
+        batch_size=128,
+        mode="sample",
+    )
+    per, pooled = result.per_episode, result.metrics
+    assert {len(v) for v in per.values()} == {200}
+    np.testing.assert_array_equal(per["landmarks"], [len(e.sub_paths) for e in episodes[:200]])
+    landmarks = per["landmarks"].sum()
+    assert per["sub_ndtw_sum"].sum() / landmarks == pytest.approx(pooled["sa"], rel=1e-6)
+    assert per["sub_sdtw_sum"].sum() / landmarks == pytest.approx(pooled["ssa"], rel=1e-6)
+    assert per["failures"].sum() == pooled["ln"] > 0
+    assert per["failures"].sum() / landmarks == pytest.approx(pooled["ln_rate"])
+    assert landmarks == pooled["landmarks"]
+    assert 0 < pooled["ssa"] < pooled["sa"] < 1
+
+
 def test_random_walker_matches_the_published_random_baseline(data_dir, real_graphs):
     episodes = load_r2r(data_dir / "R2R" / "R2R_val_unseen.json", real_graphs)
     vocab = build_vocab([e.instruction for e in episodes[:50]], min_count=1)
