@@ -19,6 +19,8 @@ The submodules, each one concept (see docs/architecture.md):
 - `lrxr.checkpoint`, `lrxr.metrics_log`, `lrxr.faults`, `lrxr.tables`, `lrxr.config`,
   `lrxr.plots`: infrastructure (`faults`: failed writes as one line, SIGTERM / SIGINT stops).
 - `lrxr.synthetic`: the generated Landmark world used by the quickstart and the tests.
+- `lrxr.paper`, `lrxr.stats`: the published numbers and the table runner; paired bootstrap
+  comparisons of models scored on the same episodes (the paper's claims, `experiments.claims`).
 
 Submodules are imported on first use (`lrxr.metrics` works after `import lrxr`).
 """
@@ -45,6 +47,7 @@ __all__ = [
     "reinit",
     "rewards",
     "rollout",
+    "stats",
     "synthetic",
     "tables",
     "training",

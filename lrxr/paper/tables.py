@@ -13,7 +13,9 @@ settings on real data (`paper_config`).
 (`lrxr.training.updates.run_seeds_chunk`), scores the `S` parameter sets of its last
 validation in one rollout per batch, and writes
 
-    <out>/model<N>/          checkpoints, metrics.jsonl and result.json (per seed, mean, std)
+    <out>/model<N>/          checkpoints, metrics.jsonl, result.json (per seed, mean, std)
+                             and episodes.json (its last validation per episode and seed,
+                             `lrxr.paper.episodes`: what `lrxr.stats` compares models on)
     <out>/<table>.json       every model's result
     <out>/<table>.md         the paper's layout, ours beside the paper's published numbers
     <out>/<table>.png        the val_unseen metrics per model, bars with the spread over seeds
@@ -23,7 +25,9 @@ its own pairs weighted 1 and the others 0: the same shapes for every row, so the
 one compiled program. RL rows start from the IL-phase end of the row they branch from (trained once
 per seed, then branched), continuing its optimizer state and learning-rate schedule exactly as
 one IL-then-RL run would. An interrupted table resumes: a finished model's `result.json` is read
-back (if its config matches), an unfinished one resumes from its latest checkpoint.
+back (if its config matches), an unfinished one resumes from its latest checkpoint. A finished
+model without `episodes.json` (run before the file existed, or stopped between the two writes)
+gets it by scoring its last checkpoint exactly as its last validation did, never by retraining.
 """
 
 from __future__ import annotations
@@ -48,16 +52,25 @@ from lrxr.data.location import NO_DATA_MESSAGE, find_data_dir
 from lrxr.experiment_data import DATA_FIELDS, ExperimentData, RealDataConfig
 from lrxr.features import FeatureError
 from lrxr.graphs import GraphError
+from lrxr.paper.episodes import episode_record, format_record
 from lrxr.policy import PolicyConfig, count_parameters
 from lrxr.presets import CPU_POLICY, CPU_TRAIN, CPU_WORLD
 from lrxr.synthetic import WorldConfig
 from lrxr.tables import format_table
-from lrxr.training.loop import LoopConfig, TrainSetup, initial_runner, make_train
+from lrxr.training.loop import (
+    LoopConfig,
+    TrainSetup,
+    Validation,
+    initial_runner,
+    make_train,
+    validate,
+)
 from lrxr.training.updates import ILConfig, RLConfig, TrainConfig
 
 __all__ = [
     "Command",
     "DataRequest",
+    "EPISODES_FILE",
     "PAIR_NAMES",
     "PaperModel",
     "TableConfig",
@@ -148,6 +161,8 @@ def fast_config() -> TableConfig:
         min_word_count=1,
     )
 
+
+EPISODES_FILE = "episodes.json"  # beside result.json in each model's folder
 
 # How the tables name the training sources.
 PAIR_NAMES = {"sub": "sub", "synthesized": "syn", "complete": "co", "r2r": "R2R", "rxr": "RxR"}
@@ -288,6 +303,26 @@ def _branch_start(trainer, config: TrainConfig, branch_dir: Path):
     return restored.state
 
 
+def _last_checkpoint(trainer, config: TrainConfig, setup, loop, model_dir: Path, step: int):
+    """`validate` of the parameters in a finished model's last checkpoint (at `step`)."""
+    template = initial_runner(config, trainer.initial_params)  # its structure only
+    with Checkpointer(model_dir / "checkpoints") as checkpointer:
+        restored = checkpointer.restore_latest(template)
+    if restored is None or restored.step != step:
+        found = None if restored is None else restored.step
+        raise ConfigError(
+            f"{model_dir}: result.json is of step {step} but the last checkpoint is {found}; "
+            f"its per-episode results cannot be recomputed (remove the folder to retrain)"
+        )
+    return validate(step, trainer.eval_policy, restored.state.params, setup, loop, config)
+
+
+def _write_episodes(model: PaperModel, config: TrainConfig, validation: Validation, path: Path):
+    seeds = [config.seed + s for s in range(config.seeds)]
+    record = episode_record(model.number, seeds, validation.step, validation.splits)
+    faults.write_atomic(path, format_record(record), what=f"model #{model.number}'s episodes")
+
+
 def seed_statistics(values: Mapping[str, float], splits, metrics, seeds: int) -> dict:
     """Per split and metric: the per-seed values, their mean and (population) std, from a
     validation record of a `seeds`-seed run (`lrxr.training.loop.seed_mean` keys)."""
@@ -313,15 +348,17 @@ def _train_model(model, spec, config, data, out: Path, log, resume_command=None)
     model_dir = out / f"model{model.number}"
     run_config = {"table": spec.name, "model": dataclasses.asdict(model), **to_dict(config)}
     run_config["train"] = to_dict(train_config)
-    result_path = model_dir / "result.json"
+    result_path, episodes_path = model_dir / "result.json", model_dir / EPISODES_FILE
+    saved = None
     if result_path.exists():
         saved = json.loads(result_path.read_text())
-        if saved.get("config") == json.loads(json.dumps(run_config)):
-            log(f"model #{model.number}: read back from {result_path}")
+        if saved.get("config") != json.loads(json.dumps(run_config)):
+            raise ConfigError(
+                f"{result_path} was written with another config; use another --out or remove it"
+            )
+        log(f"model #{model.number}: read back from {result_path}")
+        if episodes_path.exists():
             return saved
-        raise ConfigError(
-            f"{result_path} was written with another config; use another --out or remove it"
-        )
     setup = _setup(model, spec, data)
     trainer = make_train(
         train_config,
@@ -331,6 +368,14 @@ def _train_model(model, spec, config, data, out: Path, log, resume_command=None)
         run_config=run_config,
         resume_command=resume_command,
     )
+    if saved is not None:  # finished before its episodes were written: score, not retrain
+        log(f"model #{model.number}: scoring its last checkpoint for {episodes_path}")
+        validation = _last_checkpoint(
+            trainer, train_config, setup, config.loop, model_dir, saved["step"]
+        )
+        with faults.in_run(model_dir / "checkpoints", resume_command):
+            _write_episodes(model, train_config, validation, episodes_path)
+        return saved
     start = None
     if model.branch and not (model_dir / "checkpoints").exists():
         start = _branch_start(trainer, train_config, out / f"model{model.branch}")
@@ -341,6 +386,16 @@ def _train_model(model, spec, config, data, out: Path, log, resume_command=None)
     )
     result = trainer(resume=True, start=start)
     last = result.history[-1]
+    validation = result.last_validation
+    if validation is None or validation.step != last["step"]:  # resumed at its last step
+        validation = validate(
+            last["step"],
+            trainer.eval_policy,
+            result.runner.params,
+            setup,
+            config.loop,
+            train_config,
+        )
     metrics = sorted({k.split("/")[1] for k in last if k.count("/") == 1})
     summary = {
         "model": model.number,
@@ -355,6 +410,8 @@ def _train_model(model, spec, config, data, out: Path, log, resume_command=None)
         "config": run_config,
     }
     with faults.in_run(model_dir / "checkpoints", resume_command):
+        # The episodes first: result.json marks the model finished.
+        _write_episodes(model, train_config, validation, episodes_path)
         text = json.dumps(summary, indent=2, default=float)
         faults.write_atomic(result_path, text, what=f"model #{model.number}'s result")
     return summary

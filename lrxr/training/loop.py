@@ -54,6 +54,7 @@ __all__ = [
     "TrainResult",
     "TrainSetup",
     "Trainer",
+    "Validation",
     "chunk_means",
     "episode_weights",
     "evaluate_split",
@@ -65,6 +66,8 @@ __all__ = [
     "stack_seeds",
     "steps_done",
     "summary_table",
+    "validate",
+    "validation_key",
 ]
 
 
@@ -116,6 +119,20 @@ class TrainSetup:
     reward_weights: Sequence[float] | None = None  # of `TrainConfig.rl.reward`'s terms
 
 
+@dataclasses.dataclass(frozen=True)
+class Validation:
+    """One validation of every split at a step.
+
+    Attributes:
+      step: the iterations done when it ran.
+      splits: per split, `evaluate_split`'s `(values, standard, reinit)` (lists of one per
+        seed with `TrainConfig.seeds > 1`), whose `EvalResult.per_episode` hold the records.
+    """
+
+    step: int
+    splits: dict[str, tuple]
+
+
 @dataclasses.dataclass
 class TrainResult:
     runner: RunnerState
@@ -125,6 +142,9 @@ class TrainResult:
     best_step: int | None
     out_dir: Path | None
     seconds: float
+    # The last validation this call ran, with its per-episode records (None: it ran none, as
+    # when a run resumes at its last step; `validate` scores those parameters again).
+    last_validation: Validation | None = None
 
 
 @dataclasses.dataclass(frozen=True)
@@ -213,6 +233,37 @@ def evaluate_split(
         for s, r in zip(standards, reinits, strict=True)
     ]
     return (values if seeds is not None else values[0]), standard, reinit
+
+
+def validation_key(config: TrainConfig, step: int) -> jax.Array:
+    """The key of the validation at `step` (split `i` of `setup.validation` folds in `i`)."""
+    return jax.random.fold_in(jax.random.fold_in(jax.random.key(config.seed), 7), step)
+
+
+def validate(
+    step: int,
+    policy,
+    params,
+    setup: TrainSetup,
+    loop: LoopConfig,
+    config: TrainConfig,
+    device_graphs=None,
+) -> Validation:
+    """`evaluate_split` of every validation split (its first `loop.eval_max_episodes`) with
+    the keys of the validation at `step`: what the loop validates, so that parameters restored
+    from a checkpoint score exactly as they did when it was written. `params` carries a seed
+    axis when `config.seeds > 1`."""
+    key = validation_key(config, step)
+    seeds = None if config.seeds == 1 else config.seeds
+    splits = {}
+    for i, (split, episodes) in enumerate(setup.validation.items()):
+        episodes = list(episodes)[: loop.eval_max_episodes]
+        if episodes:
+            agent = (jax.random.fold_in(key, i), policy, params)
+            splits[split] = evaluate_split(
+                *agent, setup, loop, config, episodes, device_graphs, seeds=seeds
+            )
+    return Validation(step=step, splits=splits)
 
 
 def seed_mean(values: Sequence[Mapping[str, float]]) -> dict[str, float]:
@@ -358,21 +409,18 @@ def make_train(
             initial=steps_done(runner),
             disable=None if loop.progress is None else not loop.progress,
         )
-        eval_key = jax.random.fold_in(jax.random.key(config.seed), 7)
+        validations: list[Validation] = []  # the last one goes to the result
 
         def evaluate_now(step: int, phase: str):
-            """`evaluate_split` of every validation split, as `"split/metric"` values."""
-            key = jax.random.fold_in(eval_key, step)
+            """`validate` at `step`, as `"split/metric"` values."""
+            validation = validate(
+                step, eval_policy, runner.params, setup, loop, config, device_graphs
+            )
+            validations[:] = [validation]
             values: dict[str, float] = {}
-            for i, (split, episodes) in enumerate(setup.validation.items()):
-                episodes = list(episodes)[: loop.eval_max_episodes]
-                if episodes:
-                    agent = (jax.random.fold_in(key, i), eval_policy, runner.params)
-                    found, _, _ = evaluate_split(
-                        *agent, setup, loop, config, episodes, device_graphs, seeds=multi
-                    )
-                    found = found if multi is None else seed_mean(found)
-                    values.update({f"{split}/{k}": v for k, v in found.items()})
+            for split, (found, _, _) in validation.splits.items():
+                found = found if multi is None else seed_mean(found)
+                values.update({f"{split}/{k}": v for k, v in found.items()})
             record = {"step": step, "phase": phase, **values}
             history.append(record)
             if logger is not None:
@@ -427,7 +475,8 @@ def make_train(
             raise halt
         if history and loop.summary and not early:
             print(summary_table(history), flush=True)
-        return _result(runner, graphdef, history, checkpointer, out, started)
+        last = validations[-1] if validations else None
+        return _result(runner, graphdef, history, checkpointer, out, started, last)
 
     return Trainer(
         run=sharding.on_mesh(mesh, train),
@@ -526,7 +575,7 @@ def _close(*resources, quietly: bool = False) -> None:
             resource.close()
 
 
-def _result(runner, graphdef, history, checkpointer, out, started) -> TrainResult:
+def _result(runner, graphdef, history, checkpointer, out, started, last) -> TrainResult:
     best = checkpointer.best_step() if checkpointer is not None else None
     if checkpointer is not None:
         checkpointer.close()
@@ -537,4 +586,5 @@ def _result(runner, graphdef, history, checkpointer, out, started) -> TrainResul
         best_step=best,
         out_dir=out,
         seconds=time.perf_counter() - started,
+        last_validation=last,
     )

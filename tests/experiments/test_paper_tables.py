@@ -1,4 +1,5 @@
-"""The paper tables as smoke runs: every row and metric present and finite, resume, bad options."""
+"""The paper tables as smoke runs: every row and metric present and finite, per-episode results
+that pool back to them, resume, bad options."""
 
 from __future__ import annotations
 
@@ -9,6 +10,7 @@ import pytest
 
 from experiments import table2, table3
 from lrxr.config import ConfigError
+from lrxr.paper.episodes import read_episodes
 from lrxr.paper.tables import parse_models
 
 TABLE3_METRICS = ("ndtw", "sdtw", "sr", "sa", "ssa", "ln", "ln_rate")
@@ -29,12 +31,29 @@ def _check_results(path, numbers, metrics, seeds):
     return saved
 
 
+def _check_episodes(out, saved, metrics, seeds, landmarks):
+    """Each model's episodes.json pools back to its result.json, seed by seed."""
+    for number, result in saved["results"].items():
+        episodes = read_episodes(out / f"model{number}" / "episodes.json")
+        assert episodes.model == int(number) and episodes.step == result["step"]
+        assert list(episodes.seeds) == result["seeds"] and len(episodes.seeds) == seeds
+        for split in ("val_seen", "val_unseen"):
+            found = episodes.split(split)
+            assert 0 < len(found.instruction_ids) <= 16  # fast_config's eval_max_episodes
+            assert (found.landmarks is not None) == landmarks
+            for metric in metrics:
+                expected = result["splits"][split]["per_seed"][metric]
+                per_seed = found.metric(metric).per_seed()
+                assert per_seed == pytest.approx(expected, abs=1e-6), (number, split, metric)
+
+
 @pytest.mark.slow
 def test_table3_fast_runs_every_model_then_reads_them_back(tmp_path, monkeypatch, capsys):
     monkeypatch.setenv("LRXR_CACHE_DIR", str(tmp_path / "cache"))
     out = tmp_path / "table3"
     assert table3.main(table3.TABLE, ["--fast", "--out", str(out)], description="") == 0
     saved = _check_results(out / "table3.json", range(7, 19), TABLE3_METRICS, seeds=2)
+    _check_episodes(out, saved, TABLE3_METRICS, seeds=2, landmarks=True)
     # The RL rows continue #13's IL phase: they start where it stopped.
     assert {saved["results"][str(n)]["branch"] for n in range(14, 19)} == {13}
     il_steps = saved["results"]["13"]["step"]
@@ -46,13 +65,20 @@ def test_table3_fast_runs_every_model_then_reads_them_back(tmp_path, monkeypatch
     assert (out / "table3.png").stat().st_size > 10_000
     capsys.readouterr()
 
-    # Run again for two models: both (and #17's IL branch #13) are read back, not retrained.
+    # Run again for two models: both (and #17's IL branch #13) are read back, not retrained;
+    # the two whose episodes.json is gone score their last checkpoint again, exactly.
+    written = {n: (out / f"model{n}" / "episodes.json").read_text() for n in (7, 17)}
+    for number in written:
+        (out / f"model{number}" / "episodes.json").unlink()
     args = ["--fast", "--out", str(out), "--models", "7,17"]
     assert table3.main(table3.TABLE, args, description="") == 0
     printed = capsys.readouterr().out
     for number in (7, 13, 17):
         assert f"model #{number}: read back from" in printed
-    assert "starting fresh" not in printed
+    assert printed.count("scoring its last checkpoint") == 2
+    assert "starting fresh" not in printed and "resuming" not in printed
+    for number, text in written.items():
+        assert (out / f"model{number}" / "episodes.json").read_text() == text
     _check_results(out / "table3.json", (7, 13, 17), TABLE3_METRICS, seeds=2)
 
     # Another config in the same folder is refused rather than mixed in.
@@ -68,7 +94,8 @@ def test_table2_fast_has_every_model_and_the_paper_numbers(tmp_path, monkeypatch
     out = tmp_path / "table2"
     args = ["--fast", "--out", str(out), "--seeds", "3"]
     assert table2.main(table2.TABLE, args, description="") == 0
-    _check_results(out / "table2.json", range(1, 7), ("ndtw", "sdtw", "sr"), seeds=3)
+    saved = _check_results(out / "table2.json", range(1, 7), ("ndtw", "sdtw", "sr"), seeds=3)
+    _check_episodes(out, saved, ("ndtw", "sdtw", "sr", "spl"), seeds=3, landmarks=False)
     markdown = (out / "table2.md").read_text()
     assert "56.7" in markdown and "40.1" in markdown  # #1's and #6's published numbers
     assert (out / "table2.png").stat().st_size > 10_000
