@@ -1,0 +1,477 @@
+"""The claims of the paper's section 6.2 as data, and their verdicts on our table runs.
+
+    python -m experiments.claims --table2 experiments/results/table2 \\
+        --table3 experiments/results/table3 --out DIR [--draws 4000] [--seed 0]
+
+Each `Claim` is a set of comparisons "model a beats model b on a val_unseen metric" (or, for
+Table 2's #4, "a is no better than b") with the paper's difference for each, computed from its
+tables (`lrxr.paper.published`) and, where the text states one, the number it cites. Over the
+per-episode results the table runner writes (`<folder>/model<N>/episodes.json`), every
+comparison gets our difference with a 95% paired bootstrap interval (`lrxr.stats`: episodes
+resampled together for both models, seeds per model, pooled metrics recomputed per draw) and a
+verdict read from the interval:
+
+- "a beats b": *holds* when the interval is entirely on the paper's side of zero (above for
+  nDTW, SDTW, SR, SA, SSA; below for LN, where fewer is better), *reversed* when it is
+  entirely on the other side, *inconclusive* when it contains zero;
+- "a is no better than b" (the paper: "equivalent", +0.1 SR): *holds* when the whole interval
+  is below `NO_BETTER_MARGIN` points (a's gain, if any, is small next to the 7.1 points the sub
+  pairs bring), *reversed* when the whole interval is above it, else *inconclusive*. Plain "the
+  interval contains zero" would make a claim of no effect hold for any run too small to see one.
+
+A claim (a conjunction of its comparisons) holds when every comparison holds, is reversed when
+any is reversed, and is inconclusive otherwise. A claim whose models have no `episodes.json`
+(or whose table folder is not given) is listed as *not run* with the missing files named, so a
+partial campaign still gives the claims it can; a file that exists but is malformed, or two
+models scored on different episodes, is an error naming the file.
+
+At the top of `CLAIMS.md`: Kendall's tau-b between the paper's val_unseen values and ours, per
+metric, over Table 2's #1-#6 (SR, nDTW) and Table 3's #7-#13 and #14-#18 (SR, nDTW, SA, LN),
+with its bootstrap interval. Differences are in percentage points; LN differences are failure
+counts, the paper's on the 19,547 sub-trajectories of Landmark-RxR val unseen and ours on the
+landmarks of the split we ran, so only their signs compare.
+
+The paper's text against its tables (`CITED` holds the text's numbers): +7.1 SR (#6 - #1),
++5.5 SR and 700 fewer losses (#11 - #9), 29.3 -> 33.7 SR, 52.6 -> 53.3 SSA, 5500 -> 5173 LN
+(#17 - #14), 52.5 -> 53.3 SSA and 5309 -> 5173 LN (#17 - #16), 32.7 -> 34.9 SR and 416 fewer
+losses (#18 - #15), +1.3 SR and 358 fewer (#18 - #16) all equal the tables' differences. The
+text's "SSA improving 3.5%" for #11 over #9 does not: Table 4 gives 47.1 - 43.8 = 3.3 (both
+are shown). Its shares of the 19,547 sub-trajectories are rounded up: 416 is 2.1% (text 2.2%),
+358 is 1.8% (text 1.9%).
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import json
+import shlex
+import sys
+from collections.abc import Mapping, Sequence
+from pathlib import Path
+from typing import Literal
+
+from lrxr import faults, stats
+from lrxr.config import ConfigError, cli, usage_error, writable_dir
+from lrxr.paper import published
+from lrxr.paper.episodes import ModelEpisodes, read_episodes
+from lrxr.paper.tables import EPISODES_FILE, METRIC_NAMES
+from lrxr.tables import format_table
+
+__all__ = [
+    "CLAIMS",
+    "NO_BETTER_MARGIN",
+    "ORDERINGS",
+    "Args",
+    "Claim",
+    "Comparison",
+    "compute",
+    "main",
+    "paper_difference",
+    "render",
+]
+
+SPLIT = "val_unseen"
+LOWER_IS_BETTER = frozenset({"ln", "ln_rate"})
+COUNTS = frozenset({"ln"})  # differences in counts; the other metrics in percentage points
+NO_BETTER_MARGIN = 2.0  # percentage points
+TableName = Literal["table2", "table3"]
+
+
+@dataclasses.dataclass(frozen=True)
+class Comparison:
+    """Model `a` against model `b` on one val_unseen metric."""
+
+    a: int
+    b: int
+    metric: str
+
+
+@dataclasses.dataclass(frozen=True)
+class Claim:
+    """One claim of section 6.2.
+
+    Attributes:
+      name: a short identifier.
+      table: whose models it compares (Table 3 also stands for Table 4: the same rows).
+      statement: what the paper claims, in our words.
+      comparisons: the comparisons the claim is the conjunction of.
+      relation: "beats" (a better than b on each) or "no_better" (a not better than b by more
+        than `NO_BETTER_MARGIN`).
+    """
+
+    name: str
+    table: TableName
+    statement: str
+    comparisons: tuple[Comparison, ...]
+    relation: Literal["beats", "no_better"] = "beats"
+
+    def paper_differences(self) -> dict[Comparison, float]:
+        """Each comparison's `a - b` in the paper's tables (`paper_difference`)."""
+        return {c: paper_difference(self.table, c) for c in self.comparisons}
+
+
+EVERY_METRIC = ("ndtw", "sdtw", "sr", "sa", "ssa", "ln")
+
+
+def _beats(a: int, others: Sequence[int], metrics: Sequence[str]) -> tuple[Comparison, ...]:
+    return tuple(Comparison(a, b, m) for b in others for m in metrics)
+
+
+CLAIMS: tuple[Claim, ...] = (
+    Claim(
+        "co-pairs-on-r2r",
+        "table2",
+        "#4 (R2R + co) is no better than #1 (R2R) on val_unseen SR: complete en-RxR pairs "
+        "do not carry over to R2R's instruction domain",
+        (Comparison(4, 1, "sr"),),
+        relation="no_better",
+    ),
+    Claim(
+        "sub-pairs-on-r2r",
+        "table2",
+        "#6 (R2R + sub) beats #1 (R2R) on val_unseen SR: sub pairs generalise across "
+        "instruction domains",
+        (Comparison(6, 1, "sr"),),
+    ),
+    Claim(
+        "synthesized-pairs",
+        "table3",
+        "#8 (syn) beats #7 (sub), #9 (co) and #12 (syn + co) on every val_unseen metric",
+        _beats(8, (7, 9, 12), EVERY_METRIC),
+    ),
+    Claim(
+        "sub-and-complete",
+        "table3",
+        "#11 (sub + co) beats #9 (co) on val_unseen SR, SSA and LN",
+        _beats(11, (9,), ("sr", "ssa", "ln")),
+    ),
+    Claim(
+        "joint-granularity",
+        "table3",
+        "#13 (sub + syn + co) beats each of #7-#12 on every val_unseen metric",
+        _beats(13, range(7, 13), EVERY_METRIC),
+    ),
+    Claim(
+        "ndtw-reward",
+        "table3",
+        "#14 (nDTW reward) has the highest val_unseen nDTW of #14-#18, and the lowest SR and "
+        "the most losses",
+        (
+            *_beats(14, range(15, 19), ("ndtw",)),
+            *(Comparison(b, 14, m) for b in range(15, 19) for m in ("sr", "ln")),
+        ),
+    ),
+    Claim(
+        "soft-focal-reward",
+        "table3",
+        "#17 (soft focal) beats #14 (nDTW) on val_unseen SR, SSA and LN, and #16 (fidelity) "
+        "on SSA and LN",
+        (*_beats(17, (14,), ("sr", "ssa", "ln")), *_beats(17, (16,), ("ssa", "ln"))),
+    ),
+    Claim(
+        "hard-focal-reward",
+        "table3",
+        "#18 (hard focal) beats #15 (goal) and #16 (fidelity) on val_unseen SR and LN",
+        _beats(18, (15, 16), ("sr", "ln")),
+    ),
+)
+
+# The differences the text of section 6.2 states (a - b), where it states one.
+CITED: Mapping[Comparison, float] = {
+    Comparison(6, 1, "sr"): 7.1,
+    Comparison(11, 9, "sr"): 5.5,
+    Comparison(11, 9, "ssa"): 3.5,  # Table 4: 47.1 - 43.8 = 3.3
+    Comparison(11, 9, "ln"): -700.0,
+    Comparison(17, 14, "sr"): 33.7 - 29.3,
+    Comparison(17, 14, "ssa"): 53.3 - 52.6,
+    Comparison(17, 14, "ln"): 5173.0 - 5500.0,
+    Comparison(17, 16, "ssa"): 53.3 - 52.5,
+    Comparison(17, 16, "ln"): 5173.0 - 5309.0,
+    Comparison(18, 15, "sr"): 34.9 - 32.7,
+    Comparison(18, 15, "ln"): -416.0,
+    Comparison(18, 16, "sr"): 1.3,
+    Comparison(18, 16, "ln"): -358.0,
+}
+
+# Kendall's tau between the paper's order and ours: (table, models, metrics).
+ORDERINGS: tuple[tuple[TableName, tuple[int, ...], tuple[str, ...]], ...] = (
+    ("table2", tuple(range(1, 7)), ("sr", "ndtw")),
+    ("table3", tuple(range(7, 14)), ("sr", "ndtw", "sa", "ln")),
+    ("table3", tuple(range(14, 19)), ("sr", "ndtw", "sa", "ln")),
+)
+
+
+def paper_value(table: TableName, model: int, metric: str) -> float:
+    """The paper's val_unseen value (Table 3's rows also carry Table 4's metrics)."""
+    if table == "table2":
+        return published("table2")[model][SPLIT][metric]
+    return {**published("table3")[model][SPLIT], **published("table4")[model][SPLIT]}[metric]
+
+
+def paper_difference(table: TableName, comparison: Comparison) -> float:
+    """`a - b` in the paper's tables (percentage points; LN a count)."""
+    a = paper_value(table, comparison.a, comparison.metric)
+    return round(a - paper_value(table, comparison.b, comparison.metric), 6)
+
+
+def _side(claim: Claim, metric: str) -> tuple[Literal["above", "below"], float]:
+    """Where the claim puts the difference a - b (`lrxr.stats.verdict`'s side and threshold)."""
+    lower = metric in LOWER_IS_BETTER
+    if claim.relation == "beats":
+        return ("below" if lower else "above"), 0.0
+    return ("above", -NO_BETTER_MARGIN) if lower else ("below", NO_BETTER_MARGIN)
+
+
+# ----------------------------------------------------------------------------- computing
+
+
+class _Runs:
+    """The `episodes.json` of each table model, read once; a missing file is remembered."""
+
+    def __init__(self, folders: Mapping[TableName, Path | None]):
+        self.folders = folders
+        self.read: dict[tuple[str, int], ModelEpisodes | None] = {}
+
+    def path(self, table: TableName, model: int) -> Path | None:
+        folder = self.folders.get(table)
+        return None if folder is None else folder / f"model{model}" / EPISODES_FILE
+
+    def missing(self, table: TableName, models: Sequence[int]) -> list[str]:
+        """What is missing for `models`: the files, or the table folder."""
+        if self.folders.get(table) is None:
+            return [f"no --{table} folder given"]
+        return [str(self.path(table, m)) for m in models if self.get(table, m) is None]
+
+    def get(self, table: TableName, model: int) -> ModelEpisodes | None:
+        if (table, model) not in self.read:
+            path = self.path(table, model)
+            found = read_episodes(path) if path is not None and path.exists() else None
+            if found is not None and found.model != model:
+                raise ConfigError(f"{path}: holds model #{found.model}, not #{model}")
+            self.read[table, model] = found
+        return self.read[table, model]
+
+    def metrics(self, table: TableName, models: Sequence[int], metric: str) -> list:
+        """The models' `lrxr.stats.Pooled` val_unseen `metric`, checked to share episodes."""
+        splits = [self.get(table, m).split(SPLIT) for m in models]
+        for other in splits[1:]:
+            if other.instruction_ids != splits[0].instruction_ids:
+                raise ConfigError(
+                    f"{other.path} and {splits[0].path}: {SPLIT} scored on different episodes"
+                )
+        return [s.metric(metric) for s in splits]
+
+
+def _units(metric: str) -> float:
+    return 1.0 if metric in COUNTS else 100.0
+
+
+def _scaled(interval: stats.Interval, factor: float) -> stats.Interval:
+    return dataclasses.replace(
+        interval,
+        estimate=factor * interval.estimate,
+        low=factor * interval.low,
+        high=factor * interval.high,
+    )
+
+
+def _claim_verdict(verdicts: Sequence[str]) -> str:
+    if "reversed" in verdicts:
+        return "reversed"
+    return "holds" if all(v == "holds" for v in verdicts) else "inconclusive"
+
+
+def compute(folders: Mapping[TableName, Path | None], *, draws: int = 4000, seed: int = 0) -> dict:
+    """Every claim's and ordering's result over the table folders (`{"table2": DIR, ...}`),
+    as the JSON `claims.json` holds. Every bootstrap uses `seed`: deterministic."""
+    runs = _Runs(folders)
+    options = dict(draws=draws, seed=seed)
+    orderings = []
+    for table, models, metrics in ORDERINGS:
+        missing = runs.missing(table, models)
+        for metric in metrics:
+            row = {"table": table, "models": list(models), "metric": metric, "missing": missing}
+            if not missing:
+                reference = [paper_value(table, m, metric) for m in models]
+                tau = stats.tau_interval(reference, runs.metrics(table, models, metric), **options)
+                # NaN (every value tied, as with identical models) is null in JSON.
+                row["tau"] = {k: None if v != v else v for k, v in dataclasses.asdict(tau).items()}
+            orderings.append(row)
+    claims = []
+    for claim in CLAIMS:
+        models = sorted({n for c in claim.comparisons for n in (c.a, c.b)})
+        missing = runs.missing(claim.table, models)
+        record = {
+            "name": claim.name,
+            "table": claim.table,
+            "statement": claim.statement,
+            "relation": claim.relation,
+            "missing": missing,
+            "verdict": "not run",
+            "comparisons": [],
+        }
+        paper = claim.paper_differences()
+        for comparison in claim.comparisons:
+            side, threshold = _side(claim, comparison.metric)
+            row = {
+                **dataclasses.asdict(comparison),
+                "paper": paper[comparison],
+                "cited": CITED.get(comparison),
+                "side": side,
+                "threshold": threshold,
+            }
+            if not missing:
+                a, b = runs.metrics(claim.table, (comparison.a, comparison.b), comparison.metric)
+                found = _scaled(stats.paired_difference(a, b, **options), _units(comparison.metric))
+                row["ours"] = dataclasses.asdict(found)
+                row["verdict"] = stats.verdict(found, side, threshold)
+            record["comparisons"].append(row)
+        if not missing:
+            record["verdict"] = _claim_verdict([c["verdict"] for c in record["comparisons"]])
+        claims.append(record)
+    return {"split": SPLIT, "draws": draws, "seed": seed, "orderings": orderings, "claims": claims}
+
+
+# ----------------------------------------------------------------------------- CLAIMS.md
+
+
+def _signed(value: float, metric: str) -> str:
+    return f"{value:+.0f}" if metric in COUNTS else f"{value:+.1f}"
+
+
+def _ci(interval: Mapping, metric: str) -> str:
+    return f"[{_signed(interval['low'], metric)}, {_signed(interval['high'], metric)}]"
+
+
+def _orderings_table(orderings: Sequence[Mapping]) -> str:
+    rows = []
+    for row in orderings:
+        models = f"#{row['models'][0]}-#{row['models'][-1]}"
+        tau = row.get("tau")
+        if tau is None:
+            missing = row["missing"]
+            files = f"{len(missing)} of {len(row['models'])} episodes.json missing"
+            shown, ci = "not run", missing[0] if missing[0].startswith("no --") else files
+        elif tau["estimate"] is None:
+            shown, ci = "undefined (all tied)", ""
+        else:
+            shown = f"{tau['estimate']:+.2f}"
+            ci = "" if tau["low"] is None else f"[{tau['low']:+.2f}, {tau['high']:+.2f}]"
+        rows.append(
+            {"models": models, "metric": METRIC_NAMES[row["metric"]], "tau": shown, "95% CI": ci}
+        )
+    return format_table(rows, ["models", "metric", "tau", "95% CI"])
+
+
+def _claim_section(claim: Mapping) -> list[str]:
+    parts = [f"### {claim['name']}: {claim['statement']}", ""]
+    if claim["missing"]:
+        return [*parts, "**not run**: missing " + "; ".join(claim["missing"]), ""]
+    verdicts = [c["verdict"] for c in claim["comparisons"]]
+    counts = ", ".join(f"{verdicts.count(v)} {v}" for v in ("holds", "reversed", "inconclusive"))
+    parts += [f"**{claim['verdict']}** (of {len(verdicts)} comparisons: {counts})", ""]
+    rows = []
+    for c in claim["comparisons"]:
+        metric, cited = c["metric"], c["cited"]
+        rows.append(
+            {
+                "a - b": f"#{c['a']} - #{c['b']}",
+                "metric": METRIC_NAMES[metric],
+                "claimed": f"{'>' if c['side'] == 'above' else '<'} {c['threshold']:g}",
+                "paper": _signed(c["paper"], metric),
+                "text": "" if cited is None else _signed(cited, metric),
+                "ours": _signed(c["ours"]["estimate"], metric),
+                "95% CI": _ci(c["ours"], metric),
+                "verdict": c["verdict"],
+            }
+        )
+    return [*parts, format_table(rows), ""]
+
+
+def render(result: Mapping, command: str) -> str:
+    """`CLAIMS.md` from `compute`'s result."""
+    claims = result["claims"]
+    summary = [{"claim": c["name"], "table": c["table"], "verdict": c["verdict"]} for c in claims]
+    about = (
+        f"All on {result['split']}. A difference is model a minus model b in percentage points "
+        "(LN: in failures, the paper's on the 19,547 sub-trajectories of Landmark-RxR val unseen "
+        "and ours on the landmarks of the split we ran, so only their signs compare), with a 95% "
+        f"paired bootstrap interval ({result['draws']} draws, seed {result['seed']}: the "
+        "episodes resampled together for both models, the seeds of each model apart). A "
+        "comparison *holds* when its interval lies entirely on the claimed side of its "
+        f'threshold (0, or {NO_BETTER_MARGIN:g} points for "no better than"), is *reversed* '
+        "when it lies entirely on the other side and is *inconclusive* otherwise; a claim holds "
+        "when all its comparisons hold and is reversed when any is reversed. `paper` is the "
+        "difference in the paper's tables, `text` the one its text states where it states one."
+    )
+    lines = [
+        "# The paper's section 6.2 claims on our runs",
+        "",
+        f"Generated by `{command}` from the models' per-episode results; do not edit by hand.",
+        "",
+        about,
+        "",
+        "## How well the paper's order is reproduced",
+        "",
+        "Kendall's tau-b between the paper's values and ours over each group of models, with "
+        "its 95% bootstrap interval:",
+        "",
+        _orderings_table(result["orderings"]),
+        "",
+        "## The claims",
+        "",
+        format_table(summary, ["claim", "table", "verdict"]),
+        "",
+    ]
+    for claim in claims:
+        lines += _claim_section(claim)
+    return "\n".join(lines)
+
+
+# ----------------------------------------------------------------------------- command line
+
+
+@dataclasses.dataclass(frozen=True)
+class Args:
+    """The command line of `experiments.claims`."""
+
+    out: Path
+    """Where `CLAIMS.md` and `claims.json` go."""
+    table2: Path | None = None
+    """Table 2's run folder (`python -m experiments.table2 --out`); without it its claims
+    are "not run"."""
+    table3: Path | None = None
+    """Tables 3 and 4's run folder (`python -m experiments.table3 --out`)."""
+    draws: int = 4000
+    """Bootstrap draws per comparison."""
+    seed: int = 0
+    """The bootstrap's seed (the same draws for every comparison)."""
+
+
+def main(argv: Sequence[str] | None = None) -> int:
+    args_list = list(sys.argv[1:] if argv is None else argv)
+    args = cli(Args, args_list, description=__doc__, prog="python -m experiments.claims")
+    if args.draws < 100:
+        usage_error(f"--draws must be at least 100, got {args.draws}")
+    folders = {"table2": args.table2, "table3": args.table3}
+    for table, folder in folders.items():
+        if folder is not None and not folder.is_dir():
+            usage_error(f"--{table} {folder}: no such folder")
+    try:
+        writable_dir(args.out)
+        result = compute(folders, draws=args.draws, seed=args.seed)
+    except (ConfigError, FileNotFoundError, KeyError, ValueError) as err:
+        usage_error(str(err).strip("'\""))
+    command = shlex.join(["python", "-m", "experiments.claims", *args_list])
+    with faults.exit_on_fault():
+        faults.write_atomic(
+            args.out / "claims.json", json.dumps(result, indent=2) + "\n", what="the claims"
+        )
+        markdown = render(result, command)
+        faults.write_atomic(args.out / "CLAIMS.md", markdown, what="the claims' Markdown")
+    print(markdown)
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())
