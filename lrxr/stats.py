@@ -154,6 +154,8 @@ class Interval:
 
 def _interval(estimate: float, samples: np.ndarray, level: float) -> Interval:
     tail = (1.0 - level) / 2.0
+    if np.isnan(samples).all():  # e.g. Kendall's tau of rankings that are all ties
+        return Interval(float(estimate), np.nan, np.nan, level, len(samples))
     low, high = np.nanquantile(samples, [tail, 1.0 - tail])
     return Interval(float(estimate), float(low), float(high), level, len(samples))
 

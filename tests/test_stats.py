@@ -158,3 +158,10 @@ def test_tau_interval_of_well_separated_models_is_one():
     assert -1.0 <= tau.low <= tau.estimate <= tau.high <= 1.0 and tau.low < tau.high
     with pytest.raises(ValueError, match="3 reference values, 2 models"):
         tau_interval(paper, models[:2])
+
+
+def test_tau_of_tied_models_is_undefined_without_a_warning():
+    tied = [Pooled.mean(np.full((2, 20), 0.5)) for _ in range(3)]
+    with np.errstate(all="raise"):
+        tau = tau_interval([1.0, 2.0, 3.0], tied, draws=200)
+    assert np.isnan(tau.estimate) and np.isnan(tau.low) and np.isnan(tau.high)
