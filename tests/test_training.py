@@ -36,6 +36,7 @@ from lrxr.training.loop import (
     make_train,
     stack_seeds,
     summary_table,
+    validate,
 )
 from lrxr.training.updates import ILConfig, RLConfig, TrainConfig
 
@@ -225,13 +226,25 @@ def test_sigterm_and_sigint_save_say_how_to_resume_and_resuming_gives_the_same_r
 
 def test_same_seed_same_metrics_and_one_compile_per_phase(tiny_setup):
     before = train_lib.run_chunk._cache_size()
-    first = make_train(TINY, tiny_setup, None, loop=LOOP)(resume=False)
+    trainer = make_train(TINY, tiny_setup, None, loop=LOOP)
+    first = trainer(resume=False)
     second = make_train(TINY, tiny_setup, None, loop=LOOP)(resume=False)
     assert first.history == second.history
     _params_equal(first.runner.params, second.runner.params)
     assert all(np.isfinite(v) for r in first.history for v in r.values() if isinstance(v, float))
     # IL and RL each compile once; the second run (same shapes and policy) compiles nothing.
     assert train_lib.run_chunk._cache_size() - before <= 2
+    # The last validation comes back with its per-episode records, and `validate` of the final
+    # parameters at that step is that validation again (what the paper tables re-score).
+    last = first.last_validation
+    assert last is not None and last.step == first.history[-1]["step"]
+    again = validate(last.step, trainer.eval_policy, first.runner.params, tiny_setup, LOOP, TINY)
+    for split, (values, standard, _) in last.splits.items():
+        assert again.splits[split][0] == values
+        assert {k: first.history[-1][f"{split}/{k}"] for k in values} == values
+        np.testing.assert_array_equal(
+            again.splits[split][1].per_episode["sr"], standard.per_episode["sr"]
+        )
 
 
 @pytest.mark.slow

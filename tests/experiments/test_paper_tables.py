@@ -8,7 +8,7 @@ import math
 
 import pytest
 
-from experiments import table2, table3
+from experiments import claims, table2, table3
 from lrxr.config import ConfigError
 from lrxr.paper.episodes import read_episodes
 from lrxr.paper.tables import parse_models
@@ -81,6 +81,13 @@ def test_table3_fast_runs_every_model_then_reads_them_back(tmp_path, monkeypatch
         assert (out / f"model{number}" / "episodes.json").read_text() == text
     _check_results(out / "table3.json", (7, 13, 17), TABLE3_METRICS, seeds=2)
 
+    # The claims read the files as written: a verdict for every Table 3 claim.
+    found = claims.compute({"table3": out}, draws=200)
+    for claim in found["claims"]:
+        expected = {"table3": {"holds", "reversed", "inconclusive"}, "table2": {"not run"}}
+        assert claim["verdict"] in expected[claim["table"]], claim["name"]
+    assert all("tau" in row for row in found["orderings"] if row["table"] == "table3")
+
     # Another config in the same folder is refused rather than mixed in.
     with pytest.raises(SystemExit) as exit_info:
         table3.main(table3.TABLE, [*args, "--train.il.iterations", "30"], description="")
@@ -96,6 +103,10 @@ def test_table2_fast_has_every_model_and_the_paper_numbers(tmp_path, monkeypatch
     assert table2.main(table2.TABLE, args, description="") == 0
     saved = _check_results(out / "table2.json", range(1, 7), ("ndtw", "sdtw", "sr"), seeds=3)
     _check_episodes(out, saved, ("ndtw", "sdtw", "sr", "spl"), seeds=3, landmarks=False)
+    found = claims.compute({"table2": out}, draws=200)
+    verdicts = {c["name"]: c["verdict"] for c in found["claims"] if c["table"] == "table2"}
+    assert set(verdicts) == {"co-pairs-on-r2r", "sub-pairs-on-r2r"}
+    assert set(verdicts.values()) <= {"holds", "reversed", "inconclusive"}
     markdown = (out / "table2.md").read_text()
     assert "56.7" in markdown and "40.1" in markdown  # #1's and #6's published numbers
     assert (out / "table2.png").stat().st_size > 10_000
