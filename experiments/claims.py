@@ -363,13 +363,21 @@ def _orderings_table(orderings: Sequence[Mapping]) -> str:
     return format_table(rows, ["models", "metric", "tau", "95% CI"])
 
 
+def _counts(claim: Mapping) -> str:
+    """`"3 holds, 1 reversed, 2 inconclusive"` of a claim's comparisons ("" when not run)."""
+    verdicts = [c.get("verdict") for c in claim["comparisons"]]
+    if claim["missing"]:
+        return ""
+    return ", ".join(f"{verdicts.count(v)} {v}" for v in ("holds", "reversed", "inconclusive"))
+
+
 def _claim_section(claim: Mapping) -> list[str]:
     parts = [f"### {claim['name']}: {claim['statement']}", ""]
     if claim["missing"]:
         return [*parts, "**not run**: missing " + "; ".join(claim["missing"]), ""]
-    verdicts = [c["verdict"] for c in claim["comparisons"]]
-    counts = ", ".join(f"{verdicts.count(v)} {v}" for v in ("holds", "reversed", "inconclusive"))
-    parts += [f"**{claim['verdict']}** (of {len(verdicts)} comparisons: {counts})", ""]
+    n = len(claim["comparisons"])
+    counts = f"{n} comparison{'s' if n > 1 else ''}: {_counts(claim)}"
+    parts += [f"**{claim['verdict']}** ({counts})", ""]
     rows = []
     for c in claim["comparisons"]:
         metric, cited = c["metric"], c["cited"]
@@ -391,7 +399,15 @@ def _claim_section(claim: Mapping) -> list[str]:
 def render(result: Mapping, command: str) -> str:
     """`CLAIMS.md` from `compute`'s result."""
     claims = result["claims"]
-    summary = [{"claim": c["name"], "table": c["table"], "verdict": c["verdict"]} for c in claims]
+    summary = [
+        {
+            "claim": c["name"],
+            "table": c["table"],
+            "verdict": c["verdict"],
+            "comparisons": _counts(c),
+        }
+        for c in claims
+    ]
     about = (
         f"All on {result['split']}. A difference is model a minus model b in percentage points "
         "(LN: in failures, the paper's on the 19,547 sub-trajectories of Landmark-RxR val unseen "
@@ -420,7 +436,7 @@ def render(result: Mapping, command: str) -> str:
         "",
         "## The claims",
         "",
-        format_table(summary, ["claim", "table", "verdict"]),
+        format_table(summary, ["claim", "table", "verdict", "comparisons"]),
         "",
     ]
     for claim in claims:

@@ -65,20 +65,27 @@ def test_table3_fast_runs_every_model_then_reads_them_back(tmp_path, monkeypatch
     assert (out / "table3.png").stat().st_size > 10_000
     capsys.readouterr()
 
-    # Run again for two models: both (and #17's IL branch #13) are read back, not retrained;
-    # the two whose episodes.json is gone score their last checkpoint again, exactly.
+    # Run again for two models: #17 (and its IL branch #13) are read back, not retrained, and
+    # #17, whose episodes.json is gone, scores its last checkpoint again, exactly. #7, without
+    # either file (stopped before writing them), resumes at its last step: no training, and
+    # the same files.
     written = {n: (out / f"model{n}" / "episodes.json").read_text() for n in (7, 17)}
+    result7 = json.loads((out / "model7" / "result.json").read_text())
     for number in written:
         (out / f"model{number}" / "episodes.json").unlink()
+    (out / "model7" / "result.json").unlink()
     args = ["--fast", "--out", str(out), "--models", "7,17"]
     assert table3.main(table3.TABLE, args, description="") == 0
     printed = capsys.readouterr().out
-    for number in (7, 13, 17):
+    for number in (13, 17):
         assert f"model #{number}: read back from" in printed
-    assert printed.count("scoring its last checkpoint") == 2
-    assert "starting fresh" not in printed and "resuming" not in printed
+    assert printed.count("scoring its last checkpoint") == 1
+    assert printed.count(f"resuming from checkpoint step {result7['step']}") == 1
+    assert "starting fresh" not in printed
     for number, text in written.items():
         assert (out / f"model{number}" / "episodes.json").read_text() == text
+    again = json.loads((out / "model7" / "result.json").read_text())
+    assert {**again, "train_seconds": 0} == {**result7, "train_seconds": 0}
     _check_results(out / "table3.json", (7, 13, 17), TABLE3_METRICS, seeds=2)
 
     # The claims read the files as written: a verdict for every Table 3 claim.
