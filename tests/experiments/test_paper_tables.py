@@ -1,4 +1,5 @@
-"""The paper tables as smoke runs: every row and metric present and finite, resume, bad options."""
+"""The paper tables as smoke runs: every row and metric present and finite, per-episode results
+that pool back to them, resume, bad options."""
 
 from __future__ import annotations
 
@@ -7,8 +8,9 @@ import math
 
 import pytest
 
-from experiments import curves, table2, table3
+from experiments import claims, curves, table2, table3
 from lrxr.config import ConfigError
+from lrxr.paper.episodes import read_episodes
 from lrxr.paper.tables import parse_models
 
 TABLE3_METRICS = ("ndtw", "sdtw", "sr", "sa", "ssa", "ln", "ln_rate")
@@ -29,12 +31,29 @@ def _check_results(path, numbers, metrics, seeds):
     return saved
 
 
+def _check_episodes(out, saved, metrics, seeds, landmarks):
+    """Each model's episodes.json pools back to its result.json, seed by seed."""
+    for number, result in saved["results"].items():
+        episodes = read_episodes(out / f"model{number}" / "episodes.json")
+        assert episodes.model == int(number) and episodes.step == result["step"]
+        assert list(episodes.seeds) == result["seeds"] and len(episodes.seeds) == seeds
+        for split in ("val_seen", "val_unseen"):
+            found = episodes.split(split)
+            assert 0 < len(found.instruction_ids) <= 16  # fast_config's eval_max_episodes
+            assert (found.landmarks is not None) == landmarks
+            for metric in metrics:
+                expected = result["splits"][split]["per_seed"][metric]
+                per_seed = found.metric(metric).per_seed()
+                assert per_seed == pytest.approx(expected, abs=1e-6), (number, split, metric)
+
+
 @pytest.mark.slow
 def test_table3_fast_runs_every_model_then_reads_them_back(tmp_path, monkeypatch, capsys):
     monkeypatch.setenv("LRXR_CACHE_DIR", str(tmp_path / "cache"))
     out = tmp_path / "table3"
     assert table3.main(table3.TABLE, ["--fast", "--out", str(out)], description="") == 0
     saved = _check_results(out / "table3.json", range(7, 19), TABLE3_METRICS, seeds=2)
+    _check_episodes(out, saved, TABLE3_METRICS, seeds=2, landmarks=True)
     # The RL rows continue #13's IL phase: they start where it stopped.
     assert {saved["results"][str(n)]["branch"] for n in range(14, 19)} == {13}
     il_steps = saved["results"]["13"]["step"]
@@ -46,14 +65,35 @@ def test_table3_fast_runs_every_model_then_reads_them_back(tmp_path, monkeypatch
     assert (out / "table3.png").stat().st_size > 10_000
     capsys.readouterr()
 
-    # Run again for two models: both (and #17's IL branch #13) are read back, not retrained.
+    # Run again for two models: #17 (and its IL branch #13) are read back, not retrained, and
+    # #17, whose episodes.json is gone, scores its last checkpoint again, exactly. #7, without
+    # either file (stopped before writing them), resumes at its last step: no training, and
+    # the same files.
+    written = {n: (out / f"model{n}" / "episodes.json").read_text() for n in (7, 17)}
+    result7 = json.loads((out / "model7" / "result.json").read_text())
+    for number in written:
+        (out / f"model{number}" / "episodes.json").unlink()
+    (out / "model7" / "result.json").unlink()
     args = ["--fast", "--out", str(out), "--models", "7,17"]
     assert table3.main(table3.TABLE, args, description="") == 0
     printed = capsys.readouterr().out
-    for number in (7, 13, 17):
+    for number in (13, 17):
         assert f"model #{number}: read back from" in printed
+    assert printed.count("scoring its last checkpoint") == 1
+    assert printed.count(f"resuming from checkpoint step {result7['step']}") == 1
     assert "starting fresh" not in printed
+    for number, text in written.items():
+        assert (out / f"model{number}" / "episodes.json").read_text() == text
+    again = json.loads((out / "model7" / "result.json").read_text())
+    assert {**again, "train_seconds": 0} == {**result7, "train_seconds": 0}
     _check_results(out / "table3.json", (7, 13, 17), TABLE3_METRICS, seeds=2)
+
+    # The claims read the files as written: a verdict for every Table 3 claim.
+    found = claims.compute({"table3": out}, draws=200)
+    for claim in found["claims"]:
+        expected = {"table3": {"holds", "reversed", "inconclusive"}, "table2": {"not run"}}
+        assert claim["verdict"] in expected[claim["table"]], claim["name"]
+    assert all("tau" in row for row in found["orderings"] if row["table"] == "table3")
 
     # Another config in the same folder is refused rather than mixed in.
     with pytest.raises(SystemExit) as exit_info:
@@ -101,7 +141,12 @@ def test_table2_fast_has_every_model_and_the_paper_numbers(tmp_path, monkeypatch
     out = tmp_path / "table2"
     args = ["--fast", "--out", str(out), "--seeds", "3"]
     assert table2.main(table2.TABLE, args, description="") == 0
-    _check_results(out / "table2.json", range(1, 7), ("ndtw", "sdtw", "sr"), seeds=3)
+    saved = _check_results(out / "table2.json", range(1, 7), ("ndtw", "sdtw", "sr"), seeds=3)
+    _check_episodes(out, saved, ("ndtw", "sdtw", "sr", "spl"), seeds=3, landmarks=False)
+    found = claims.compute({"table2": out}, draws=200)
+    verdicts = {c["name"]: c["verdict"] for c in found["claims"] if c["table"] == "table2"}
+    assert set(verdicts) == {"co-pairs-on-r2r", "sub-pairs-on-r2r"}
+    assert set(verdicts.values()) <= {"holds", "reversed", "inconclusive"}
     markdown = (out / "table2.md").read_text()
     assert "56.7" in markdown and "40.1" in markdown  # #1's and #6's published numbers
     assert (out / "table2.png").stat().st_size > 10_000
