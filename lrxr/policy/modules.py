@@ -28,6 +28,7 @@ __all__ = [
     "PolicyState",
     "StepOutput",
     "VisualMLP",
+    "bidirectional_lstm",
 ]
 
 
@@ -51,6 +52,37 @@ class StepOutput(NamedTuple):
     logits: jax.Array  # [K + 1] float32, -inf at masked candidates
     text_attention: jax.Array  # [T] weights over the instruction tokens
     visual_attention: jax.Array  # [V] weights over the panorama views
+
+
+def bidirectional_lstm(forward_cell, backward_cell, inputs: jax.Array, mask: jax.Array):
+    """Runs two LSTM cells over the valid prefix of `inputs [T, D]` (`mask [T]` bool), forward
+    and backward, as two `lax.scan`s.
+
+    Padded steps leave the carry as it was, so the backward pass starts from zeros at the last
+    valid step and the forward one stops there: each direction's final state is the one at the
+    true sequence end, never at the padding. The follower's instruction encoder and the
+    speaker's path encoder (`lrxr.speaker`) share it.
+
+    Returns:
+        `(outputs [T, 2 H'], (h_fwd, c_fwd), (h_bwd, c_bwd))` with `H'` the cells' size and
+        outputs zero at padded steps.
+    """
+
+    def run(cell, reverse):
+        zeros = jnp.zeros((cell.hidden_features,), inputs.dtype)
+
+        def body(carry, step):
+            x_t, valid_t = step
+            new_carry, h_t = cell(carry, x_t)
+            carry = jax.tree.map(lambda new, old: jnp.where(valid_t, new, old), new_carry, carry)
+            return carry, jnp.where(valid_t, h_t, 0.0)
+
+        return jax.lax.scan(body, (zeros, zeros), (inputs, mask), reverse=reverse)
+
+    (c_forward, h_forward), out_forward = run(forward_cell, reverse=False)
+    (c_backward, h_backward), out_backward = run(backward_cell, reverse=True)
+    outputs = jnp.concatenate([out_forward, out_backward], axis=-1)
+    return outputs, (h_forward, c_forward), (h_backward, c_backward)
 
 
 class InstructionEncoder(nnx.Module):
@@ -96,25 +128,9 @@ class InstructionEncoder(nnx.Module):
         embedded = jnp.where(mask[:, None], embedded, 0.0).astype(self.config.compute_dtype)
         embedded = self.dropout(embedded, deterministic=deterministic, rngs=key_embedding)
 
-        def run(cell, reverse):
-            half = self.config.hidden // 2
-            zeros = jnp.zeros((half,), embedded.dtype)
-
-            def body(carry, inputs):
-                x_t, valid_t = inputs
-                new_carry, h_t = cell(carry, x_t)
-                # Padded steps leave the carry as it was: the backward pass (reverse=True) thus
-                # starts from zeros at token length - 1, the forward one stops there.
-                carry = jax.tree.map(
-                    lambda new, old: jnp.where(valid_t, new, old), new_carry, carry
-                )
-                return carry, jnp.where(valid_t, h_t, 0.0)
-
-            return jax.lax.scan(body, (zeros, zeros), (embedded, mask), reverse=reverse)
-
-        (c_forward, h_forward), out_forward = run(self.forward_cell, reverse=False)
-        (c_backward, h_backward), out_backward = run(self.backward_cell, reverse=True)
-        context = jnp.concatenate([out_forward, out_backward], axis=-1)  # [T, H]
+        context, (h_forward, c_forward), (h_backward, c_backward) = bidirectional_lstm(
+            self.forward_cell, self.backward_cell, embedded, mask
+        )  # [T, H]
         context = self.dropout(context, deterministic=deterministic, rngs=key_context)
         context = jnp.where(mask[:, None], context, 0.0)
         hidden = jnp.tanh(self.bridge(jnp.concatenate([h_forward, h_backward])))
