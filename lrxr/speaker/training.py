@@ -248,6 +248,11 @@ def train_speaker(
 
     signals = faults.stop_signals() if out is not None else contextlib.nullcontext()
     resume_text = resume_command or f"train_speaker(..., out_dir={str(out)!r}, resume=True)"
+    # Only what an update reads is static: runs that differ in their schedule, loop or seed
+    # (a resumed run given more iterations) share one compiled chunk.
+    program = dataclasses.replace(
+        config, seed=0, iterations=0, eval_every=1, save_every=1, keep_last=1, eval_batch_size=1
+    )
     timed_updates, timed_seconds = 0, 0.0
     try:
         with faults.in_run(out / "checkpoints" if out else None, resume_text), signals as stop:
@@ -260,7 +265,7 @@ def train_speaker(
                     np.int32(config.iterations - step),
                     graphdef=graphdef,
                     data=data,
-                    config=config,
+                    config=program,
                 )
                 info = jax.device_get(info)
                 new_step = int(runner.step)
