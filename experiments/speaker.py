@@ -43,7 +43,7 @@ from lrxr.checkpoint import Checkpointer, read_config
 from lrxr.config import ConfigError
 from lrxr.data import DataError, PaddingBudget, Vocab, build_vocab, make_batch
 from lrxr.data.location import NO_DATA_MESSAGE, find_data_dir
-from lrxr.experiment_data import RealDataConfig, RealFiles, open_real
+from lrxr.experiment_data import RealDataConfig, RealFiles, data_policy, open_real
 from lrxr.policy import PolicyConfig, count_parameters, init_policy, make_policy
 from lrxr.speaker import SpeakerConfig, action_features, path_batch
 from lrxr.speaker.augment import label_paths, sample_paths, write_r2r
@@ -174,12 +174,23 @@ def speaker_instructions(
     return speak(key, graphdef, params, features, mask, vocab, mode=mode, max_len=max_len)
 
 
-def follower_check(follower_dir: Path, real, episodes, hypotheses, log) -> dict:
-    """SR (and nDTW, SPL) of an `experiments.r2r` follower on the human val instructions and on
-    the speaker's, one per path (`hypotheses[split][path_id]`)."""
+def follower_check(follower_dir: Path, real, episodes, hypotheses, config, log) -> dict:
+    """SR, SPL and nDTW of a trained follower (a run folder of `experiments.r2r` or of a paper
+    table on real R2R: `checkpoints/` with its `config.json`) on the human val instructions and
+    on the speaker's, one per path (`hypotheses[split][path_id]`).
+
+    The follower's vocabulary is rebuilt as it was (all of R2R train, its `min_word_count`) and
+    its geometric features must be the speaker's (`max_range`, `line_of_sight`)."""
     saved = read_config(follower_dir / "checkpoints")
-    if saved is None:
-        raise ConfigError(f"--follower {follower_dir}: no checkpoints/config.json")
+    if saved is None or "policy" not in saved or "train" not in saved:
+        raise ConfigError(f"--follower {follower_dir}: no follower checkpoints/config.json")
+    features = saved.get("real", saved)  # the tables keep them under "real"
+    for name in ("max_range", "line_of_sight"):
+        if name in features and features[name] != getattr(config, name):
+            raise ConfigError(
+                f"--follower {follower_dir}: trained with {name}={features[name]}, the speaker's "
+                f"features use {getattr(config, name)} (set --{name.replace('_', '-')})"
+            )
     train_values = dict(saved["train"])
     train = TrainConfig(
         **{
@@ -188,21 +199,23 @@ def follower_check(follower_dir: Path, real, episodes, hypotheses, log) -> dict:
             "rl": RLConfig(**train_values["rl"]),
         }
     )
-    policy_config = PolicyConfig(**saved["policy"])
-    vocab = build_vocab(
-        [e.instruction for e in episodes["train"]], min_count=saved.get("min_word_count", 5)
+    instructions = [e.instruction for e in real.episodes["r2r", "train"]]
+    vocab = build_vocab(instructions, min_count=saved.get("min_word_count", 5))
+    # The saved policy leaves the data's sizes unset; a wrong vocabulary or feature size then
+    # shows as a template mismatch on restore.
+    policy_config = data_policy(
+        PolicyConfig(**saved["policy"]),
+        vocab_size=len(vocab),
+        feature_size=real.features.feature_size,
+        angle_repeat=train.angle_repeat,
     )
-    if len(vocab) != policy_config.vocab_size:
-        raise ConfigError(
-            f"--follower {follower_dir}: its vocabulary has {policy_config.vocab_size} words, "
-            f"R2R train gives {len(vocab)} here (train it on all of R2R train)"
-        )
     graphdef, params = init_policy(jax.random.key(0), policy_config)
     template = initial_runner(train, params)
-    with Checkpointer(
-        follower_dir / "checkpoints", best_metric=saved["loop"]["best_metric"]
-    ) as checkpointer:
-        restored = checkpointer.restore_best(template) or checkpointer.restore_latest(template)
+    best_metric = saved.get("loop", {}).get("best_metric")
+    with Checkpointer(follower_dir / "checkpoints", best_metric=best_metric) as checkpointer:
+        restored = (checkpointer.restore_best(template) if best_metric else None) or (
+            checkpointer.restore_latest(template)
+        )
     if restored is None:
         raise ConfigError(f"--follower {follower_dir}: no checkpoint to restore")
     log(f"follower: step {restored.step} of {follower_dir}")
@@ -213,7 +226,7 @@ def follower_check(follower_dir: Path, real, episodes, hypotheses, log) -> dict:
         paths, _ = group_by_path(human)
         spoken = [
             dataclasses.replace(
-                p, instruction=hypotheses[split][p.path_id], instruction_id=f"{p.path_id}_spk"
+                p, instruction=hypotheses[split][p.path_id], instruction_id=f"{p.path_id}_speaker"
             )
             for p in paths
         ]
@@ -236,10 +249,9 @@ def follower_check(follower_dir: Path, real, episodes, hypotheses, log) -> dict:
                 teacher=train.teacher,
                 angle_repeat=train.angle_repeat,
             )
-            results.setdefault(split, {})[name] = {
-                k: result.metrics[k] for k in ("sr", "spl", "ndtw") if k in result.metrics
-            } | {"instructions": len(group)}
-    return results
+            values = {k: result.metrics[k] for k in ("sr", "spl", "ndtw")}
+            results.setdefault(split, {})[name] = {**values, "instructions": len(group)}
+    return {"run": str(follower_dir), "step": restored.step, "splits": results}
 
 
 def run(
@@ -306,7 +318,7 @@ def run(
     }
     if follower is not None:
         hypotheses = {s: q["hypotheses"] for s, q in quality.items()}
-        results["follower"] = follower_check(follower, real, episodes, hypotheses, say)
+        results["follower"] = follower_check(follower, real, episodes, hypotheses, config, say)
     results["wall_seconds"] = time.perf_counter() - started
     say("done")
     return results
@@ -329,13 +341,16 @@ def results_markdown(results: dict) -> str:
     ]
     if "follower" in results:
         follower_rows = [
-            {"split": split, "instructions": name, **values}
-            for split, by in results["follower"].items()
+            {"split": split, "written by": name, **values}
+            for split, by in results["follower"]["splits"].items()
             for name, values in by.items()
         ]
         parts += [
-            "## The follower on human and on speaker-written instructions",
-            format_table(follower_rows, ["split", "instructions", "sr", "spl", "ndtw"]),
+            f"## The follower ({results['follower']['run']}, step {results['follower']['step']}) "
+            "on human and on speaker-written instructions",
+            format_table(
+                follower_rows, ["split", "written by", "instructions", "sr", "spl", "ndtw"]
+            ),
         ]
     examples = results["speaker"]["val_unseen"]["examples"]
     parts.append("## val_unseen examples")

@@ -29,6 +29,7 @@ from flax import nnx, struct
 
 from lrxr import faults
 from lrxr.checkpoint import Checkpointer
+from lrxr.config import ConfigError
 from lrxr.metrics_log import MetricsLogger
 from lrxr.speaker.config import SpeakerConfig
 from lrxr.speaker.functional import init_speaker, speaker_loss
@@ -200,7 +201,8 @@ def train_speaker(
         updates and at the end.
       out_dir: where `checkpoints/` (with `config.json`) and `metrics.jsonl` go; None trains
         in memory.
-      resume: continue from the latest checkpoint in `out_dir` (a fresh start when none).
+      resume: continue from the latest checkpoint in `out_dir` (a fresh start when none);
+        without it, an `out_dir` that already holds checkpoints is a `ConfigError`.
       run_config: the experiment config stored in `config.json` (default `config`).
       best_metric: the validation value that ranks checkpoints (lower is better).
       resume_command: the command named when a signal stops the run.
@@ -224,6 +226,12 @@ def train_speaker(
             best_mode="min",
             config=run_config if run_config is not None else config,
         )
+        if not resume and checkpointer.latest_step() is not None:
+            checkpointer.close()
+            raise ConfigError(
+                f"{out / 'checkpoints'} already holds a run (step {checkpointer.latest_step()}): "
+                "resume it, or train into another folder"
+            )
         restored = checkpointer.restore_latest(runner) if resume else None
         if restored is not None:
             runner = restored.state
