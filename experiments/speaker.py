@@ -255,9 +255,17 @@ def follower_check(follower_dir: Path, real, episodes, hypotheses, config, log) 
 
 
 def run(
-    config: SpeakerExperiment, data: Path, out: Path, *, resume=False, follower=None, log=print
+    config: SpeakerExperiment,
+    data: Path,
+    out: Path,
+    *,
+    resume=False,
+    follower=None,
+    log=print,
+    resume_command: str | None = None,
 ):
-    """Trains and evaluates (see the module docstring); returns the results dictionary."""
+    """Trains and evaluates (see the module docstring); returns the results dictionary.
+    `resume_command` is what a signal's stop names as the way to continue."""
     started = time.perf_counter()
 
     def say(message: str) -> None:
@@ -292,6 +300,7 @@ def run(
         out,
         resume=resume,
         run_config=config,
+        resume_command=resume_command,
         log=say,
     )
     say(
@@ -396,7 +405,10 @@ def augment(args: argparse.Namespace, data: Path, log=print) -> str:
         forbidden_scans=unseen,
         seed=args.seed,
     )
-    log(f"sampled {len(records)} paths in {len(train_scans)} training scans")
+    log(
+        f"sampled {len(records)} paths in {len(train_scans)} training scans "
+        f"({time.perf_counter() - started:.0f}s); labelling them"
+    )
     records = label_paths(
         jax.random.key(args.seed),
         records,
@@ -470,6 +482,7 @@ def main(argv=None) -> int:
                 resume=known.resume,
                 follower=known.follower,
                 log=lambda m: print(m, flush=True),
+                resume_command=command,
             )
     except (ConfigError, DataError) as err:
         print(f"experiments.speaker: {err}", file=sys.stderr)
