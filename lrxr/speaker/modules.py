@@ -9,7 +9,7 @@ import jax
 import jax.numpy as jnp
 from flax import nnx, struct
 
-from lrxr.policy.kernels import attend
+from lrxr.policy.kernels import attend, byte_dropout
 from lrxr.policy.modules import bidirectional_lstm
 from lrxr.speaker.config import SpeakerConfig
 
@@ -34,6 +34,13 @@ class SpeakerState:
     carry: DecoderCarry
 
 
+def _dropout(rate: float, x: jax.Array, key: jax.Array | None) -> jax.Array:
+    """The follower's hash-based dropout (`lrxr.policy.byte_dropout`: a keyed integer hash, a
+    fraction of threefry's cost on CPU, where a decoder step draws a mask per token); none
+    without a key (evaluation and decoding)."""
+    return x if key is None else byte_dropout(key, x, rate)
+
+
 class PathEncoder(nnx.Module):
     """Dropout -> bidirectional LSTM over the path's action features `[S, F + A]`."""
 
@@ -46,7 +53,9 @@ class PathEncoder(nnx.Module):
             config.feature_size, half, dtype=dtype, rngs=rngs
         )
         self.bridge = nnx.Linear(config.hidden, config.hidden, dtype=dtype, rngs=rngs)
-        self.dropout = nnx.Dropout(config.dropout)
+
+    def _drop(self, x, key):
+        return _dropout(self.config.dropout, x, key)
 
     def __call__(
         self, features: jax.Array, mask: jax.Array, *, deterministic: bool, key=None
@@ -60,11 +69,11 @@ class PathEncoder(nnx.Module):
             )
         key_input, key_context = (None, None) if deterministic else jax.random.split(key)
         inputs = jnp.where(mask[:, None], features, 0.0).astype(config.compute_dtype)
-        inputs = self.dropout(inputs, deterministic=deterministic, rngs=key_input)
+        inputs = self._drop(inputs, key_input)
         context, (h_forward, c_forward), (h_backward, c_backward) = bidirectional_lstm(
             self.forward_cell, self.backward_cell, inputs, mask
         )
-        context = self.dropout(context, deterministic=deterministic, rngs=key_context)
+        context = self._drop(context, key_context)
         context = jnp.where(mask[:, None], context, 0.0)
         hidden = jnp.tanh(self.bridge(jnp.concatenate([h_forward, h_backward])))
         carry = DecoderCarry(
@@ -88,7 +97,9 @@ class InstructionDecoder(nnx.Module):
         self.query = nnx.Linear(hidden, hidden, dtype=dtype, rngs=rngs)
         self.combine = nnx.Linear(2 * hidden, hidden, dtype=dtype, rngs=rngs)
         self.vocabulary = nnx.Linear(hidden, config.vocab_size, dtype=dtype, rngs=rngs)
-        self.dropout = nnx.Dropout(config.dropout)
+
+    def _drop(self, x, key):
+        return _dropout(self.config.dropout, x, key)
 
     def __call__(
         self, state: SpeakerState, token: jax.Array, *, deterministic: bool, key=None
@@ -100,7 +111,7 @@ class InstructionDecoder(nnx.Module):
         carry = state.carry
         table = self.embedding.embedding[...]
         embedded = jnp.take(table, token, axis=0, mode="clip").astype(dtype)
-        embedded = self.dropout(embedded, deterministic=deterministic, rngs=key_embedding)
+        embedded = self._drop(embedded, key_embedding)
         lstm_input = jnp.concatenate([embedded, carry.attentional.astype(dtype)])
         (c_t, h_t), _ = self.cell(
             (carry.cell.astype(dtype), carry.hidden.astype(dtype)), lstm_input
@@ -113,7 +124,7 @@ class InstructionDecoder(nnx.Module):
             cell=c_t.astype(jnp.float32),
             attentional=output.astype(jnp.float32),
         )
-        output = self.dropout(output, deterministic=deterministic, rngs=key_output)
+        output = self._drop(output, key_output)
         return carry, output.astype(jnp.float32)
 
     def logits(self, output: jax.Array) -> jax.Array:
