@@ -40,6 +40,7 @@ __all__ = [
     "SpeakerData",
     "SpeakerTrainConfig",
     "SpeakerTrainResult",
+    "bucket_by_length",
     "evaluate_nll",
     "make_optimizer",
     "restore_speaker",
@@ -65,9 +66,15 @@ class SpeakerTrainConfig:
     save_every: int = 500
     keep_last: int = 2
     eval_batch_size: int = 256
+    # Training rows in this many groups of about equal size by instruction length, each cut to
+    # its longest instruction; an update draws its batch from one group (chosen in proportion
+    # to its size, so every row stays equally likely), and its token scan is that group's
+    # length, not the padding budget's. Each group is one branch of the compiled update.
+    length_buckets: int = 1
 
     def __post_init__(self):
-        for name in ("batch_size", "chunk", "eval_every", "save_every", "keep_last"):
+        names = ("batch_size", "chunk", "eval_every", "save_every", "keep_last", "length_buckets")
+        for name in names:
             if getattr(self, name) < 1:
                 raise ValueError(f"SpeakerTrainConfig.{name} must be >= 1")
         if self.iterations < 0:
@@ -104,6 +111,22 @@ def speaker_data(graphs, features, batch, *, angle_repeat: int, rows: int = 2048
     )
 
 
+def bucket_by_length(data: SpeakerData, buckets: int) -> tuple[SpeakerData, ...]:
+    """The valid rows of `data` in `buckets` groups of about equal size by `token_length`
+    (shortest first), each group's tokens cut to its longest instruction (host side)."""
+    host = jax.tree.map(np.asarray, data)
+    rows = np.flatnonzero(host.valid)
+    if len(rows) < buckets:
+        raise ValueError(f"{len(rows)} valid rows cannot fill {buckets} length buckets")
+    rows = rows[np.argsort(host.token_length[rows], kind="stable")]
+    groups = []
+    for part in np.array_split(rows, buckets):
+        group = jax.tree.map(lambda x, i=part: x[i], host)
+        longest = int(group.token_length.max())
+        groups.append(jax.device_put(group.replace(tokens=group.tokens[:, :longest])))
+    return tuple(groups)
+
+
 def sample_rows(key, data: SpeakerData, batch_size: int) -> SpeakerData:
     """`batch_size` rows drawn uniformly with replacement among the valid ones."""
     p = data.valid.astype(jnp.float32)
@@ -118,12 +141,24 @@ def make_optimizer(config: SpeakerTrainConfig) -> optax.GradientTransformation:
     )
 
 
-def update(runner: RunnerState, active, *, graphdef, data: SpeakerData, config):
-    """One update: sample a batch, take an Adam step (skipped when `active` is False)."""
-    key, key_batch, key_loss = jax.random.split(runner.key, 3)
-    batch = sample_rows(key_batch, data, config.batch_size)
-    loss_fn = functools.partial(speaker_loss, graphdef=graphdef)
-    (loss, info), grads = jax.value_and_grad(loss_fn, has_aux=True)(runner.params, key_loss, batch)
+def update(runner: RunnerState, active, *, graphdef, data: tuple[SpeakerData, ...], config):
+    """One update: pick a length bucket of `data` by its size, sample a batch in it, take an
+    Adam step (skipped when `active` is False)."""
+    key, key_bucket, key_batch, key_loss = jax.random.split(runner.key, 4)
+    loss_grad = jax.value_and_grad(functools.partial(speaker_loss, graphdef=graphdef), has_aux=True)
+
+    def branch(bucket: SpeakerData):
+        return lambda params: loss_grad(
+            params, key_loss, sample_rows(key_batch, bucket, config.batch_size)
+        )
+
+    branches = [branch(bucket) for bucket in data]
+    if len(branches) == 1:
+        (loss, info), grads = branches[0](runner.params)
+    else:
+        sizes = jnp.stack([jnp.sum(bucket.valid) for bucket in data]).astype(jnp.float32)
+        chosen = jax.random.choice(key_bucket, len(data), p=sizes / jnp.sum(sizes))
+        (loss, info), grads = jax.lax.switch(chosen, branches, runner.params)
     updates, opt_state = make_optimizer(config).update(grads, runner.opt_state, runner.params)
     params = optax.apply_updates(runner.params, updates)
     keep = lambda new, old: jax.tree.map(lambda a, b: jnp.where(active, a, b), new, old)  # noqa: E731
@@ -137,9 +172,10 @@ def update(runner: RunnerState, active, *, graphdef, data: SpeakerData, config):
 
 
 @functools.partial(jax.jit, static_argnames=("graphdef", "config"), donate_argnums=(0,))
-def run_chunk(runner: RunnerState, remaining, *, graphdef, data: SpeakerData, config):
-    """`config.chunk` updates as one `lax.scan`; those past `remaining` are skipped (one
-    compiled program whatever the schedule's length). Returns the runner and `[chunk]` info."""
+def run_chunk(runner: RunnerState, remaining, *, graphdef, data: tuple[SpeakerData, ...], config):
+    """`config.chunk` updates as one `lax.scan` over the length buckets `data`; those past
+    `remaining` are skipped (one compiled program whatever the schedule's length). Returns the
+    runner and `[chunk]` info."""
     step = functools.partial(update, graphdef=graphdef, data=data, config=config)
     return jax.lax.scan(
         lambda runner, i: step(runner, i < remaining), runner, jnp.arange(config.chunk)
@@ -261,6 +297,7 @@ def train_speaker(
     program = dataclasses.replace(
         config, seed=0, iterations=0, eval_every=1, save_every=1, keep_last=1, eval_batch_size=1
     )
+    buckets = bucket_by_length(data, config.length_buckets)
     timed_updates, timed_seconds = 0, 0.0
     try:
         with faults.in_run(out / "checkpoints" if out else None, resume_text), signals as stop:
@@ -272,7 +309,7 @@ def train_speaker(
                     runner,
                     np.int32(config.iterations - step),
                     graphdef=graphdef,
-                    data=data,
+                    data=buckets,
                     config=program,
                 )
                 info = jax.device_get(info)

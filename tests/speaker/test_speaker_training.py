@@ -14,7 +14,13 @@ from conftest import ANGLE_REPEAT
 from lrxr import env
 from lrxr.data import make_batch
 from lrxr.speaker import PathBatch, SpeakerConfig, decode, path_features
-from lrxr.speaker.training import SpeakerTrainConfig, evaluate_nll, restore_speaker, train_speaker
+from lrxr.speaker.training import (
+    SpeakerTrainConfig,
+    bucket_by_length,
+    evaluate_nll,
+    restore_speaker,
+    train_speaker,
+)
 
 
 def test_path_features_are_the_follower_candidate_features(small_r2r):
@@ -53,7 +59,13 @@ def _model(small_r2r) -> SpeakerConfig:
 
 # One compiled chunk serves both tests below (same sizes, data shapes and update settings).
 CONFIG = SpeakerTrainConfig(
-    batch_size=4, learning_rate=2e-2, iterations=300, chunk=100, eval_every=1000, eval_batch_size=4
+    batch_size=4,
+    learning_rate=2e-2,
+    iterations=300,
+    chunk=100,
+    eval_every=1000,
+    eval_batch_size=4,
+    length_buckets=2,  # both tests train through the bucketed update's switch
 )
 
 
@@ -111,3 +123,25 @@ def test_resume_replays_exactly(small_r2r, four_paths, tmp_path):
     strip = lambda r: {k: v for k, v in r.items() if k != "wall_time"}  # noqa: E731
     assert strip(records[1][-1]) == strip(records[0][-1])
     assert records[1][-1]["phase"] == "speaker/eval" and records[1][-1]["step"] == 6
+
+
+def test_length_buckets_partition_the_valid_rows(small_r2r):
+    data = small_r2r.data.replace(valid=small_r2r.data.valid.at[5].set(False))
+    buckets = bucket_by_length(data, 3)
+    assert sum(b.size for b in buckets) == data.size - 1 and all(b.valid.all() for b in buckets)
+    seen = []
+    for bucket in buckets:
+        assert bucket.tokens.shape[1] == int(bucket.token_length.max())
+        seen.append(np.asarray(bucket.token_length))
+    lengths = np.concatenate(seen)
+    np.testing.assert_array_equal(lengths, np.sort(np.delete(np.asarray(data.token_length), 5)))
+
+    # Each row keeps its words and its path's features.
+    def rows(d):
+        d = jax.tree.map(np.asarray, d)
+        return sorted(
+            (tuple(d.tokens[r, : d.token_length[r]]), d.features[r].tobytes())
+            for r in np.flatnonzero(d.valid)
+        )
+
+    assert sorted(row for b in buckets for row in rows(b)) == rows(data)
