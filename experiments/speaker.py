@@ -290,7 +290,14 @@ def run(
         for split in ("train", *VAL_SPLITS)
     }
     feature_size = int(pairs["train"].features.shape[-1])
-    model = dataclasses.replace(config.speaker, vocab_size=len(vocab), feature_size=feature_size)
+    sizes = {"vocab_size": len(vocab), "feature_size": feature_size}
+    for name, value in sizes.items():
+        given = getattr(config.speaker, name)
+        if given not in (1, value):
+            raise ConfigError(
+                f"speaker.{name} is set from the data ({value} here); leave it out (got {given})"
+            )
+    model = dataclasses.replace(config.speaker, **sizes)
     config = dataclasses.replace(config, speaker=model)
     trained = train_speaker(
         config.train,
@@ -380,16 +387,15 @@ def augment(args: argparse.Namespace, data: Path, log=print) -> str:
         raise ConfigError(f"--speaker {args.speaker}: no checkpoints/config.json")
     config = experiment_from_dict(saved)
     splits = ("train", "val_seen", "val_unseen", "test")
-    real, episodes, vocab, budget = load_data(
-        data, dataclasses.replace(config, max_eval_paths=None), splits, log
-    )
-    saved_vocab = args.speaker / "vocab.txt"
-    if saved_vocab.is_file():
-        vocab = Vocab.load(saved_vocab)
+    # All of R2R train (the scans and the exclusions), however much of it trained the speaker;
+    # the speaker's own vocabulary.
+    everything = dataclasses.replace(config, max_train_episodes=None, max_eval_paths=None)
+    real, episodes, _, budget = load_data(data, everything, splits, log)
+    vocab = Vocab.load(args.speaker / "vocab.txt")
     if len(vocab) != config.speaker.vocab_size:
         raise ConfigError(
             f"--speaker {args.speaker}: a vocabulary of {config.speaker.vocab_size} words, "
-            f"but {len(vocab)} here"
+            f"but vocab.txt has {len(vocab)}"
         )
     graphdef, params, step = restore_speaker(
         args.speaker / "checkpoints", config.speaker, config.train
