@@ -427,6 +427,7 @@ def augment(args: argparse.Namespace, data: Path, log=print) -> str:
         max_len=budget.max_tokens + 1,
         max_path=budget.max_path,
         instructions_per_path=args.instructions_per_path,
+        log=log,
     )
     digest = write_r2r(args.file, records)
     log(f"wrote {args.file} ({len(records)} paths) in {time.perf_counter() - started:.0f}s")

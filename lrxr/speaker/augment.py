@@ -20,7 +20,7 @@ from __future__ import annotations
 import hashlib
 import json
 import os
-from collections.abc import Iterable, Sequence
+from collections.abc import Callable, Iterable, Sequence
 from pathlib import Path
 
 import jax
@@ -165,9 +165,10 @@ def label_paths(
     max_path: int,
     instructions_per_path: int = 1,
     batch_size: int = 256,
+    log: Callable[[str], None] | None = None,
 ) -> list[dict]:
     """The records with `instructions_per_path` sampled speaker instructions each (new dicts;
-    instruction `k` of every path is drawn with `fold_in(key, k)`)."""
+    instruction `k` of every path is drawn with `fold_in(key, k)`); `log` hears of the progress."""
     paths = path_batch([(r["scan"], r["path"], r["heading"]) for r in records], graphs, max_path)
     found, mask = action_features(graphs, features, paths, angle_repeat=angle_repeat)
     labelled = [dict(r, instructions=[]) for r in records]
@@ -182,6 +183,7 @@ def label_paths(
             mode="sample",
             max_len=max_len,
             batch_size=batch_size,
+            log=log,
         )
         for record, text in zip(labelled, texts, strict=True):
             record["instructions"].append(text)

@@ -11,7 +11,7 @@ sacrebleu skips).
 
 from __future__ import annotations
 
-from collections.abc import Sequence
+from collections.abc import Callable, Sequence
 
 import jax
 import numpy as np
@@ -66,11 +66,13 @@ def speak(
     mode: DecodeMode,
     max_len: int,
     batch_size: int = 256,
+    log: Callable[[str], None] | None = None,
 ) -> list[str]:
     """Instructions for paths given as action features `[P, S, F + A]` and masks `[P, S]`,
     decoded `batch_size` paths per call of one compiled program. Call `i` samples with
     `fold_in(key, i)` (`decode` then folds in the row), so a sampled text depends on the key,
-    the batch size and the path's position, never on the other paths."""
+    the batch size and the path's position, never on the other paths. `log` hears of the
+    progress every 100 calls."""
     count = features.shape[0]
     texts: list[str] = []
     for start in range(0, count, batch_size):
@@ -83,4 +85,6 @@ def speak(
         lengths = np.asarray(found.length)
         kept = min(batch_size, count - start)
         texts.extend(vocab.decode(tokens[i], int(lengths[i])) for i in range(kept))
+        if log is not None and (start // batch_size + 1) % 100 == 0:
+            log(f"decoded {len(texts):,} of {count:,} paths")
     return texts
