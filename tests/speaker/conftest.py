@@ -6,14 +6,12 @@ from __future__ import annotations
 import dataclasses
 
 import pytest
+from speaker_fixture import ANGLE_REPEAT, SCANS
 
 from lrxr.data import PaddingBudget, build_vocab, load_r2r, make_batch
 from lrxr.features import geometric_features
 from lrxr.graphs import load_graphs
 from lrxr.speaker.training import speaker_data
-
-SCANS = ("17DRP5sb8fy", "1LXtFkjw3qL", "1pXnuDYAj8r")
-ANGLE_REPEAT = 2
 
 
 @dataclasses.dataclass

@@ -9,7 +9,7 @@ import math
 import jax
 import numpy as np
 import pytest
-from conftest import ANGLE_REPEAT, SCANS
+from speaker_fixture import ANGLE_REPEAT, SCANS
 
 from lrxr.data import load_r2r, tokenize
 from lrxr.speaker import SpeakerConfig, init_speaker

@@ -9,7 +9,7 @@ import json
 import jax
 import numpy as np
 import pytest
-from conftest import ANGLE_REPEAT
+from speaker_fixture import ANGLE_REPEAT
 
 from lrxr import env
 from lrxr.data import make_batch
