@@ -10,9 +10,15 @@ from pathlib import Path
 
 import pytest
 
-# Tests check results, not speed: XLA's cheapest backend optimisation roughly halves the compile
-# time that dominates this suite on a 2-core CPU. Set XLA_FLAGS yourself to override.
-os.environ.setdefault("XLA_FLAGS", "--xla_backend_optimization_level=0")
+# Tests check results, not speed: compiling dominates this suite on a 2-core CPU, and these flags
+# make it cheap. XLA's cheapest backend optimisation roughly halves it; the legacy (non-MLIR)
+# fusion emitters and the plain scheduler cut the CPU seconds of the sharding module's
+# compile-bound workers from 230 to 131, with the same numbers. Set XLA_FLAGS to override.
+os.environ.setdefault(
+    "XLA_FLAGS",
+    "--xla_backend_optimization_level=0 --xla_cpu_use_fusion_emitters=false"
+    " --xla_cpu_enable_concurrency_optimized_scheduler=false",
+)
 
 # Compiling dominates this suite, and many tests (and the processes they start: sharding
 # workers, notebook kernels, pytest-xdist workers) build the same programs. One persistent
