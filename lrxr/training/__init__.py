@@ -4,8 +4,11 @@
   (one jitted `lax.scan` of updates).
 - `lrxr.training.loop`: `make_train(config, setup, out_dir)`, the host loop (validation,
   checkpoints, logs, exact resume).
+- `lrxr.training.branching`: `branch_seeds` / `rekey`, several seeds branched from one runner
+  (an IL checkpoint) with their own keys.
 """
 
+from lrxr.training.branching import branch_keys, branch_seeds, rekey
 from lrxr.training.loop import (
     LoopConfig,
     Trainer,
@@ -34,8 +37,11 @@ __all__ = [
     "TrainResult",
     "TrainSetup",
     "Trainer",
+    "branch_keys",
+    "branch_seeds",
     "evaluate_split",
     "init_runner",
     "make_train",
+    "rekey",
     "run_chunk",
 ]
