@@ -59,9 +59,10 @@ def test_branch_shares_the_state_and_rekey_changes_only_keys(chunk_context):
     _, runner = chunk_context
     keys = branch_keys(runner.key, 2)
     branched = jax.jit(branch_seeds)(runner, keys)  # pure: jits as it runs
+    shared = (branched.params, branched.opt_state, branched.step)
     for s in range(2):
         chex.assert_trees_all_equal(
-            jax.tree.map(lambda x: x[s], (branched.params, branched.opt_state, branched.step)),
+            jax.tree.map(lambda x, s=s: x[s], shared),
             (runner.params, runner.opt_state, runner.step),
         )
     np.testing.assert_array_equal(jax.random.key_data(branched.key), jax.random.key_data(keys))
@@ -90,7 +91,8 @@ def test_branched_seeds_diverge_and_each_is_its_single_run(chunk_context):
     )
     assert np.asarray(branched.step).tolist() == [TINY.chunk] * 2
     seed0, seed1 = (jax.tree.map(lambda x, s=s: np.asarray(x[s]), branched.params) for s in (0, 1))
-    drift = max(np.abs(a - b).max() for a, b in zip(*map(jax.tree.leaves, (seed0, seed1))))
+    pairs = zip(jax.tree.leaves(seed0), jax.tree.leaves(seed1), strict=True)
+    drift = max(np.abs(a - b).max() for a, b in pairs)
     assert drift > 1e-3, drift  # well above the 1e-4 tolerance below
     assert not np.array_equal(info["reward"][0], info["reward"][1])
     for s, params in enumerate((seed0, seed1)):
