@@ -54,9 +54,12 @@ __all__ = [
     "RewardsConfig",
     "compare_rewards",
     "fast_config",
+    "load_setup",
     "main",
     "markdown",
     "run",
+    "split_statistics",
+    "updates_per_second",
 ]
 
 SHOWN = ("sr", "spl", "ndtw", "sdtw", "ne")  # rewards.md's columns (rewards.json has them all)
@@ -144,18 +147,17 @@ def split_statistics(validation: Validation) -> dict:
 
 
 def updates_per_second(metrics_path: Path, phase: str) -> float | None:
-    """The median rate of a run's chunks of `phase` after its first (which compiles), from the
-    wall times in its `metrics.jsonl`; None with fewer than two such chunks after the first."""
-    records = (
-        [r for r in read_jsonl(metrics_path) if r["phase"] == phase]
-        if metrics_path.exists()
-        else []
-    )
-    rates = [
-        (b["step"] - a["step"]) / (b["wall_time"] - a["wall_time"])
-        for a, b in zip(records[1:], records[2:], strict=False)
-        if b["wall_time"] > a["wall_time"]
+    """The median rate of a run's chunks of `phase` after its first, from the wall times its
+    `metrics.jsonl` logs after each chunk (the first chunk's time would include compiling; a
+    last, shorter chunk is left out, as it runs a whole chunk's scan); None with no such chunk."""
+    records = read_jsonl(metrics_path) if metrics_path.exists() else []
+    records = [r for r in records if r["phase"] == phase]
+    pairs = [
+        (b["step"] - a["step"], b["wall_time"] - a["wall_time"])
+        for a, b in zip(records, records[1:], strict=False)
     ]
+    whole = max((steps for steps, _ in pairs), default=0)
+    rates = [steps / seconds for steps, seconds in pairs if steps == whole and seconds > 0]
     return float(np.median(rates)) if rates else None
 
 
@@ -262,8 +264,12 @@ def compare_rewards(
             rl_config, reward_setup, stage_dir, run_config=rl_runs[reward], **options
         )
         log(f"rl_{reward}: {config.seeds} seeds branched from the IL step {il_summary['step']}")
-        # The branch, unless a checkpoint of this stage exists (then that resumes).
-        result = trainer(resume=True, start=branch_seeds(il_runner, keys))
+        # The branch, unless a checkpoint of this stage exists (then that resumes). One seed
+        # trains the unbatched program, whose runner has no seed axis.
+        start = (
+            branch_seeds(il_runner, keys) if config.seeds > 1 else il_runner.replace(key=keys[0])
+        )
+        result = trainer(resume=True, start=start)
         validation = _finish(trainer, result, reward_setup, loop, rl_config)
         summaries[reward] = {
             "stage": f"rl_{reward}",
