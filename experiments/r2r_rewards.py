@@ -230,6 +230,8 @@ def compare_rewards(
     }
     il_dir = out / "il"
     il_summary = _stage_result(il_dir, il_run)
+    if il_summary is not None:
+        log(f"il: read back from {il_dir / 'result.json'}")
     summaries = {r: _stage_result(out / f"rl_{r}", rl_runs[r]) for r in rewards}
     for reward, summary in summaries.items():
         if summary is not None:
