@@ -19,7 +19,8 @@ Writes `rewards.json` (per reward and split: every metric per seed, mean and pop
 over seeds; the IL start's row; wall times and RL updates/s) and `rewards.md` to `--results`
 (default `--out`). Resumes by running again: a finished stage (`<out>/<stage>/result.json`) is
 read back, an unfinished one continues from its latest checkpoint, and the IL checkpoint is
-never retrained; a stage written with another config is an error naming its folder.
+never retrained; a stage written with another config is an error naming its folder (the
+reward list is part of every RL stage's config, as their shared program sums its terms).
 """
 
 from __future__ import annotations
