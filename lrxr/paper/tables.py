@@ -105,9 +105,16 @@ class TableConfig:
         il=dataclasses.replace(CPU_TRAIN.il, iterations=400),
         rl=dataclasses.replace(CPU_TRAIN.rl, iterations=200),
     )
-    # Validation only at phase ends (the results), checkpoints every 200 updates (resume).
+    # Validation only at phase ends (the results), checkpoints every 200 updates (resume). A
+    # row reports its last validation; the "best" checkpoint is kept by val_seen SR, so that
+    # val_unseen chooses nothing (the paper's test-like split stays unseen).
     loop: LoopConfig = LoopConfig(
-        eval_every=10**9, save_every=200, keep_last=1, eval_batch_size=100, summary=False
+        eval_every=10**9,
+        save_every=200,
+        keep_last=1,
+        best_metric="val_seen/sr",
+        eval_batch_size=100,
+        summary=False,
     )
     min_word_count: int = 2
     token_cap: int | None = None
@@ -138,6 +145,7 @@ def paper_config() -> TableConfig:
             eval_every=10_000,
             save_every=1_000,
             keep_last=2,
+            best_metric="val_seen/sr",
             eval_batch_size=100,
             reinit_patience=10,
             summary=False,
