@@ -13,6 +13,10 @@ walker) scored by the same evaluator, and the published anchors (`ANCHORS`). Wri
 `r2r.json` and `r2r.md` to `--results` (and the checkpoints, `metrics.jsonl` and
 `config.json` to `--out`).
 
+`--augmented FILE` adds R2R-format training pairs (the speaker's back-translated paths,
+`python -m experiments.speaker augment`), drawn with probability `--augmented-share` (0.5);
+their paths must lie in R2R train's scans.
+
 `--export DIR` also writes the R2R test-server submission of the trained agent for all 4,173
 test instructions (`submit_test.json`) and the same for val_seen / val_unseen, each checked by
 `lrxr.evaluate` (format and edges; the val files are scored and must give exactly the
@@ -33,7 +37,7 @@ import tyro
 
 from lrxr import baselines, faults, sharding
 from lrxr.config import ConfigError
-from lrxr.data import DataError
+from lrxr.data import DataError, load_r2r
 from lrxr.data.location import NO_DATA_MESSAGE, find_data_dir
 from lrxr.evaluate import evaluate_predictions, write_submission
 from lrxr.evaluation import evaluate_reinit
@@ -117,6 +121,11 @@ class R2RConfig:
     # The first N reference paths (all their instructions) of each val / test split in the final
     # evaluation and the export (None: all), so a prefix is itself a valid split file.
     max_eval_paths: int | None = None
+    augmented: str | None = None
+    """Extra training pairs in the R2R format (`python -m experiments.speaker augment`);
+    their paths must lie in R2R train's scans."""
+    augmented_share: float = 0.5
+    """With `augmented`: the share of training samples drawn from it (the rest: R2R train)."""
 
 
 def fast_config() -> R2RConfig:
@@ -167,6 +176,34 @@ def _splits(real: RealSet, config: R2RConfig):
         r2r[split] = _first_paths(r2r[split], config.max_eval_paths)
     fgr2r = {s: _first_paths(e, config.max_eval_paths) for s, e in fgr2r.items()}
     return r2r, fgr2r
+
+
+def training_sources(config: R2RConfig, graphs, r2r: dict, log=print):
+    """`(sources, weights)` of the follower's training set: R2R train, and with
+    `config.augmented` the augmented pairs drawn with probability `config.augmented_share`.
+
+    Raises:
+      ConfigError: a share outside (0, 1), or an augmented path in a scan that is not one of
+        R2R train's (naming the file, the instruction and the scan), so no val_unseen or test
+        house ever becomes training data.
+    """
+    sources = {"r2r": r2r["train"]}
+    if config.augmented is None:
+        return sources, None
+    if not 0.0 < config.augmented_share < 1.0:
+        raise ConfigError(f"--augmented-share must be in (0, 1), got {config.augmented_share}")
+    augmented = load_r2r(config.augmented, graphs)
+    train_scans = {e.scan for e in r2r["train"]}
+    for episode in augmented:
+        if episode.scan not in train_scans:
+            raise ConfigError(
+                f"{config.augmented}: instruction {episode.instruction_id} is in scan "
+                f"{episode.scan}, which is not an R2R train scan"
+            )
+    log(f"data: {len(augmented)} augmented pairs from {config.augmented}")
+    sources["augmented"] = augmented
+    share = config.augmented_share
+    return sources, {"r2r": 1.0 - share, "augmented": share}
 
 
 def _first_paths(episodes, count: int | None):
@@ -300,11 +337,12 @@ def run(
     real = open_real(_files(data, config), needed, say)
     graphs, features = real.graphs, real.features
     r2r, fgr2r = _splits(real, config)
+    sources, weights = training_sources(config, graphs, r2r, say)
     # The test split and FG-R2R share the budget (instructions capped at `token_cap` tokens).
     data_set = assemble(
         graphs=graphs,
         features=features,
-        sources={"r2r": r2r["train"]},
+        sources=sources,
         validation={s: r2r[s] for s in ("val_seen", "val_unseen")},
         instructions=[e.instruction for e in r2r["train"]],
         policy=config.policy,
@@ -315,7 +353,7 @@ def run(
         log=say,
     )
     say(f"data: FG-R2R val_seen {len(fgr2r['val_seen'])}, val_unseen {len(fgr2r['val_unseen'])}")
-    setup = data_set.setup()
+    setup = data_set.setup(weights=weights)
     vocab, budget = data_set.vocab, data_set.budget
     trainer = make_train(
         config.train,
