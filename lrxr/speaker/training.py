@@ -42,6 +42,7 @@ __all__ = [
     "SpeakerTrainResult",
     "bucket_by_length",
     "evaluate_nll",
+    "initial_runner",
     "make_optimizer",
     "restore_speaker",
     "run_chunk",
@@ -214,6 +215,19 @@ class SpeakerTrainResult:
     updates_per_second: float  # over this call's chunks after the first (compile excluded)
 
 
+def initial_runner(config: SpeakerTrainConfig, model: SpeakerConfig):
+    """`(graphdef, RunnerState)` a run of `config` starts from: what `train_speaker` trains
+    and the structure `restore_speaker` restores into."""
+    graphdef, params = init_speaker(jax.random.key(config.seed + 1), model)
+    runner = RunnerState(
+        params=params,
+        opt_state=make_optimizer(config).init(params),
+        key=jax.random.key(config.seed),
+        step=jnp.zeros((), jnp.int32),
+    )
+    return graphdef, runner
+
+
 def train_speaker(
     config: SpeakerTrainConfig,
     model: SpeakerConfig,
@@ -244,13 +258,7 @@ def train_speaker(
       resume_command: the command named when a signal stops the run.
     """
     started = time.perf_counter()
-    graphdef, params = init_speaker(jax.random.key(config.seed + 1), model)
-    runner = RunnerState(
-        params=params,
-        opt_state=make_optimizer(config).init(params),
-        key=jax.random.key(config.seed),
-        step=jnp.zeros((), jnp.int32),
-    )
+    graphdef, runner = initial_runner(config, model)
     runner = jax.device_put(runner, jax.devices()[0])  # committed, like a restored one
     out = Path(out_dir) if out_dir is not None else None
     checkpointer = logger = None
@@ -364,13 +372,7 @@ def restore_speaker(
     Raises:
       FileNotFoundError: the folder holds no checkpoint.
     """
-    graphdef, params = init_speaker(jax.random.key(config.seed + 1), model)
-    template = RunnerState(
-        params=params,
-        opt_state=make_optimizer(config).init(params),
-        key=jax.random.key(config.seed),
-        step=jnp.zeros((), jnp.int32),
-    )
+    graphdef, template = initial_runner(config, model)
     with Checkpointer(
         checkpoints, keep_last=config.keep_last, best_metric=best_metric, best_mode="min"
     ) as checkpointer:
