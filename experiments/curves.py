@@ -37,11 +37,19 @@ from pathlib import Path
 
 import numpy as np
 
+from experiments import table3
 from lrxr import faults, plots
 from lrxr.checkpoint import Checkpointer
 from lrxr.config import ConfigError, cli, to_dict, usage_error, writable_dir
 from lrxr.experiment_data import ExperimentData
-from lrxr.paper.tables import DataRequest, TableConfig, fast_config
+from lrxr.paper.tables import (
+    DataRequest,
+    PaperModel,
+    TableConfig,
+    fast_config,
+    model_setup,
+    model_train_config,
+)
 from lrxr.tables import format_table
 from lrxr.training.loop import initial_runner, make_train
 
@@ -99,6 +107,12 @@ class Curve:
     def to_json(self) -> dict:
         return {**dataclasses.asdict(self), "schedule": self.schedule}
 
+    @classmethod
+    def from_json(cls, saved: Mapping) -> Curve:
+        """The curve `to_json` wrote (its `schedule` is derived, so not read back)."""
+        fields = {k: v for k, v in saved.items() if k != "schedule"}
+        return cls(**{**fields, "records": tuple(fields["records"])})
+
 
 def schedule_of(curves: Sequence[Curve]) -> int:
     """One schedule for several curves: the longest (every row gets as far as the slowest)."""
@@ -133,7 +147,8 @@ class CurvesCommand:
 
 def _train_curve(
     name: str,
-    setup,
+    model: PaperModel,
+    data: ExperimentData,
     config: TableConfig,
     command: CurvesCommand,
     phase_lengths: tuple[int, int],
@@ -142,11 +157,15 @@ def _train_curve(
 ) -> Curve:
     """Trains one curve in validation-sized pieces, stopping when `plateau` says so."""
     il_end, rl_end = phase_lengths
+    # The table's own setup and config for the row (RL: the table's one-hot reward sum, so
+    # every RL curve shares one compiled program), at this curve's phase lengths.
+    setup = model_setup(model, table3.TABLE, data)
+    train = model_train_config(model, table3.TABLE, config.train)
     train = dataclasses.replace(
-        config.train,
+        train,
         seeds=command.seeds,
-        il=dataclasses.replace(config.train.il, iterations=il_end),
-        rl=dataclasses.replace(config.train.rl, iterations=rl_end),
+        il=dataclasses.replace(train.il, iterations=il_end),
+        rl=dataclasses.replace(train.rl, iterations=rl_end),
     )
     loop = dataclasses.replace(
         config.loop,
@@ -206,10 +225,7 @@ def _read_or_train(path: Path, train: Callable[[], Curve], log) -> Curve:
     """A finished curve is read back from its result file; otherwise trained and written."""
     if path.exists():
         log(f"{path.stem}: read back from {path}")
-        saved = json.loads(path.read_text())
-        saved.pop("schedule")
-        saved["records"] = tuple(saved["records"])
-        return Curve(**saved)
+        return Curve.from_json(json.loads(path.read_text()))
     curve = train()
     text = json.dumps(curve.to_json(), indent=1, default=float)
     faults.write_atomic(path, text, what=f"the {curve.name} curve")
@@ -219,8 +235,6 @@ def _read_or_train(path: Path, train: Callable[[], Curve], log) -> Curve:
 def run_curves(command: CurvesCommand, config: TableConfig, log=print) -> dict:
     """The IL curves, the IL schedule, then the RL curves from the branch at that schedule;
     writes every curve's JSON as it finishes and the summary files at the end."""
-    from experiments import table3  # the table's models and data
-
     results = command.results or command.out
     results.mkdir(parents=True, exist_ok=True)
     il_models = [int(n) for n in command.il_models.split(",") if n.strip()]
@@ -232,37 +246,30 @@ def run_curves(command: CurvesCommand, config: TableConfig, log=print) -> dict:
     curves: dict[str, Curve] = {}
     for number in il_models:
         model = table3.TABLE.model(number)
-        setup = data.setup(weights={s: float(s in model.pairs) for s in data.sources})
         name = f"il{number}"
         curves[name] = _read_or_train(
             results / f"{name}.json",
-            lambda setup=setup, name=name: _train_curve(
-                name, setup, config, command, (command.il_cap, 0), None, log
+            lambda model=model, name=name: _train_curve(
+                name, model, data, config, command, (command.il_cap, 0), None, log
             ),
             log,
         )
     il_schedule = schedule_of(list(curves.values()))
-    # The tables' RL rows sum all their rewards, one-hot weighted: one compiled RL program.
-    rl_config = dataclasses.replace(
-        config,
-        train=dataclasses.replace(
-            config.train,
-            rl=dataclasses.replace(config.train.rl, reward="+".join(table3.TABLE.rl_rewards)),
-        ),
-    )
-    branch = table3.TABLE.model(command.branch)
+    rows = {m.reward: m for m in table3.TABLE.models if m.branch == command.branch}
     for reward in rewards:
-        weights = [float(r == reward) for r in table3.TABLE.rl_rewards]
-        setup = data.setup(
-            weights={s: float(s in branch.pairs) for s in data.sources}, reward_weights=weights
-        )
+        if reward not in rows:
+            raise ConfigError(
+                f"--rl-rewards {reward!r}: the RL rows from #{command.branch} have "
+                f"{', '.join(r for r in rows if r)}"
+            )
         name = f"rl{command.branch}_{reward}"
         curves[name] = _read_or_train(
             results / f"{name}.json",
-            lambda setup=setup, name=name: _train_curve(
+            lambda model=rows[reward], name=name: _train_curve(
                 name,
-                setup,
-                rl_config,
+                model,
+                data,
+                config,
                 command,
                 (il_schedule, command.rl_cap),
                 command.out / f"il{command.branch}",

@@ -79,6 +79,8 @@ __all__ = [
     "fast_config",
     "main",
     "markdown_table",
+    "model_setup",
+    "model_train_config",
     "paper_config",
     "parse_models",
     "run_table",
@@ -271,9 +273,9 @@ def parse_models(spec: TableSpec, text: str | None) -> list[int]:
 # ----------------------------------------------------------------------------- one model
 
 
-def _model_train_config(model: PaperModel, spec: TableSpec, train: TrainConfig) -> TrainConfig:
+def model_train_config(model: PaperModel, spec: TableSpec, train: TrainConfig) -> TrainConfig:
     """IL rows stop after IL. RL rows all sum every RL reward of the table, weighted one-hot
-    by `_setup` (the same sum for each: one compiled RL program serves all rows)."""
+    by `model_setup` (the same sum for each: one compiled RL program serves all rows)."""
     if model.reward is None:
         return dataclasses.replace(train, rl=dataclasses.replace(train.rl, iterations=0))
     return dataclasses.replace(
@@ -286,7 +288,9 @@ def _il_pairs(model: PaperModel, spec: TableSpec) -> tuple[str, ...]:
     return spec.model(model.branch).pairs if model.branch else model.pairs
 
 
-def _setup(model: PaperModel, spec: TableSpec, data: ExperimentData) -> TrainSetup:
+def model_setup(model: PaperModel, spec: TableSpec, data: ExperimentData) -> TrainSetup:
+    """The `TrainSetup` of one row: its (IL branch's) pairs weighted 1 and the others 0, and
+    for an RL row its reward weighted 1 among the table's rewards."""
     pairs = _il_pairs(model, spec)
     missing = [p for p in pairs if not data.sources.get(p)]
     if missing:
@@ -352,7 +356,7 @@ def seed_statistics(values: Mapping[str, float], splits, metrics, seeds: int) ->
 
 
 def _train_model(model, spec, config, data, out: Path, log, resume_command=None) -> dict:
-    train_config = _model_train_config(model, spec, config.train)
+    train_config = model_train_config(model, spec, config.train)
     model_dir = out / f"model{model.number}"
     run_config = {"table": spec.name, "model": dataclasses.asdict(model), **to_dict(config)}
     run_config["train"] = to_dict(train_config)
@@ -367,7 +371,7 @@ def _train_model(model, spec, config, data, out: Path, log, resume_command=None)
         log(f"model #{model.number}: read back from {result_path}")
         if episodes_path.exists():
             return saved
-    setup = _setup(model, spec, data)
+    setup = model_setup(model, spec, data)
     trainer = make_train(
         train_config,
         setup,

@@ -72,6 +72,4 @@ def test_a_curve_round_trips_through_json(stop):
     curve = Curve("il9", 0, ({"step": 250, "val_seen/sr": 0.1},), stop, 3000, 1000, 12.5)
     saved = json.loads(json.dumps(curve.to_json()))
     assert saved["schedule"] == curve.schedule
-    saved.pop("schedule")
-    saved["records"] = tuple(saved["records"])
-    assert Curve(**saved) == curve
+    assert Curve.from_json(saved) == curve
