@@ -479,12 +479,8 @@ def main(argv=None) -> int:
     if not sharding.is_writer():  # one writer in a distributed run (`--loop.distributed`)
         return 0
     with faults.exit_on_fault(out / "checkpoints", command):
-        with faults.writing("the results folder", results_dir):
-            results_dir.mkdir(parents=True, exist_ok=True)
-        text = json.dumps(results, indent=2, default=float)
-        faults.write_atomic(results_dir / "r2r.json", text, what="the results")
         table = results_markdown(results)
-        faults.write_atomic(results_dir / "r2r.md", table + "\n", what="the results table")
+        faults.write_results(results_dir, "r2r", results, table)
     print(table)
     return 0
 

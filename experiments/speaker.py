@@ -29,7 +29,6 @@ from __future__ import annotations
 
 import argparse
 import dataclasses
-import json
 import sys
 import time
 from pathlib import Path
@@ -495,12 +494,8 @@ def main(argv=None) -> int:
         print(f"experiments.speaker: {err}", file=sys.stderr)
         return 2
     with faults.exit_on_fault(out / "checkpoints", command):
-        with faults.writing("the results folder", results_dir):
-            results_dir.mkdir(parents=True, exist_ok=True)
-        text = json.dumps(results, indent=2, default=float)
-        faults.write_atomic(results_dir / "speaker.json", text, what="the results")
         table = results_markdown(results)
-        faults.write_atomic(results_dir / "speaker.md", table + "\n", what="the results table")
+        faults.write_results(results_dir, "speaker", results, table)
     print(table)
     return 0
 

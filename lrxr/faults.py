@@ -20,6 +20,7 @@ that step and raises `Stopped`: a `SystemExit` with the conventional status 128 
 from __future__ import annotations
 
 import contextlib
+import json
 import os
 import re
 import shlex
@@ -41,6 +42,7 @@ __all__ = [
     "resume_command",
     "stop_signals",
     "write_atomic",
+    "write_results",
     "writing",
 ]
 
@@ -147,6 +149,21 @@ def write_atomic(path: str | os.PathLike, data: str | bytes, *, what: str) -> Pa
                 tmp.unlink()
             raise
     return path
+
+
+def write_results(folder: str | os.PathLike, stem: str, results, table: str) -> None:
+    """An experiment's results in `folder` (created if needed): `<stem>.json` (`results`, with
+    numpy scalars as floats) and `<stem>.md` (`table`), each through `write_atomic`.
+
+    Raises:
+      WriteFault: the folder cannot be created or a file cannot be written.
+    """
+    folder = Path(folder)
+    with writing("the results folder", folder):
+        folder.mkdir(parents=True, exist_ok=True)
+    text = json.dumps(results, indent=2, default=float)
+    write_atomic(folder / f"{stem}.json", text, what="the results")
+    write_atomic(folder / f"{stem}.md", table + "\n", what="the results table")
 
 
 def last_complete_step(checkpoints: str | os.PathLike) -> int | None:

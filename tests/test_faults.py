@@ -3,11 +3,13 @@
 from __future__ import annotations
 
 import errno
+import json
 import os
 import signal
 import sys
 from pathlib import Path
 
+import numpy as np
 import pytest
 
 from lrxr import faults
@@ -38,6 +40,18 @@ def test_a_folder_that_cannot_be_written_is_a_fault_and_the_old_file_stays(tmp_p
     blocker.write_text("not a folder")
     with pytest.raises(faults.WriteFault, match=r"cannot write the figure .*: Not a directory"):
         faults.write_atomic(blocker / "quickstart.png", b"png", what="the figure")
+    assert blocker.read_text() == "not a folder"
+
+
+def test_write_results_writes_the_json_and_the_table_in_a_new_folder(tmp_path):
+    folder = tmp_path / "results" / "r2r"
+    faults.write_results(folder, "r2r", {"sr": np.float32(0.5)}, "| sr |\n|---|\n| 0.5 |")
+    assert json.loads((folder / "r2r.json").read_text()) == {"sr": 0.5}
+    assert (folder / "r2r.md").read_text() == "| sr |\n|---|\n| 0.5 |\n"
+    blocker = tmp_path / "taken"
+    blocker.write_text("not a folder")
+    with pytest.raises(faults.WriteFault, match=r"cannot write the results folder .*taken"):
+        faults.write_results(blocker, "r2r", {}, "")
     assert blocker.read_text() == "not a folder"
 
 
