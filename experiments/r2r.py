@@ -374,14 +374,16 @@ def run(
     key = jax.random.key(config.train.seed + 100)
     device_graphs = jax.device_put(graphs)
     # Navigation is scored on R2R; FG-R2R (the same val paths) adds only re-initialization.
-    # Re-initialization batches no larger than the FG-R2R splits need (in steps of 64, which
-    # any device count here divides): a prefix run's padding rows would still run every step of
-    # the 80-step horizon. Full splits keep `eval_batch_size`.
+    # Re-initialization batches no larger than the FG-R2R splits need (rounded up to a multiple
+    # of the mesh's devices, which must divide a batch): a prefix run's padding rows would still
+    # run every step of the 80-step horizon. Full splits keep `eval_batch_size`. Only here: the
+    # standard scores are compared with `lrxr.evaluate`'s, which are exact at one batch size.
+    devices = sharding.make_mesh(config.loop.devices).size
     largest = max(len(episodes) for episodes in fgr2r.values())
     reinit_options = dict(
         patience=config.loop.reinit_patience,
         threshold=config.train.threshold,
-        batch_size=min(config.loop.eval_batch_size, 64 * -(-largest // 64)),
+        batch_size=min(config.loop.eval_batch_size, devices * -(-largest // devices)),
         teacher=config.train.teacher,
         angle_repeat=config.train.angle_repeat,
         device_graphs=device_graphs,
