@@ -114,10 +114,11 @@ def _pass_reached_landmarks(graphs, rs: ReinitState, threshold: float) -> Reinit
     return jax.lax.fori_loop(0, landmarks.shape[0], body, rs)
 
 
-def _fail(graphs, rs: ReinitState, policy_state, when):
+def _fail(graphs, rs: ReinitState, when):
     """A failure at the current target: count it, then place the agent or end the episode.
 
-    Returns `(rs, policy_state)`: a placed agent restarts from the suffix instruction's state.
+    Returns `(rs, restart)`: `restart` [] int32 is the suffix instruction a placed agent restarts
+    from, -1 where it is not placed (the caller selects the state once per step: see `step`).
     """
     es = rs.env_state
     landmarks = _landmark_nodes(es)
@@ -135,8 +136,7 @@ def _fail(graphs, rs: ReinitState, policy_state, when):
         slot >= 0, graphs.neighbor_heading[es.scan_index, node, jnp.maximum(slot, 0)], es.heading
     )
     placed = env.place_episode(graphs, es, node, heading, position)
-    new_target = jnp.clip(rs.target + 1, 0, m - 1)
-    restarted = jax.tree_util.tree_map(lambda s: s[new_target], rs.suffix_states)
+    restart = jnp.where(place, jnp.clip(rs.target + 1, 0, m - 1), -1)
     rs = rs.replace(
         env_state=_select(place, placed, es),
         failures=rs.failures + when.astype(jnp.int32),
@@ -146,9 +146,7 @@ def _fail(graphs, rs: ReinitState, policy_state, when):
         budget_used=jnp.where(place, 0, rs.budget_used),
     )
     rs = _append(rs, node, rs.target + 1, place)
-    return rs.replace(target=rs.target + place.astype(jnp.int32)), _select(
-        place, restarted, policy_state
-    )
+    return rs.replace(target=rs.target + place.astype(jnp.int32)), restart
 
 
 @dataclasses.dataclass(frozen=True)
@@ -218,7 +216,7 @@ class Reinitialization:
         near = metrics.within(graphs.distances[es.scan_index, es.node, target_node], self.threshold)
         goal = live & is_stop & final & near
         rs = rs.replace(finished=rs.finished | goal, reached_goal=rs.reached_goal | goal)
-        rs, policy_state = _fail(graphs, rs, policy_state, live & is_stop & ~goal)
+        rs, restart_at_stop = _fail(graphs, rs, live & is_stop & ~goal)
 
         move = live & ~is_stop
         moved = env.step_episode(graphs, es, action)
@@ -230,7 +228,12 @@ class Reinitialization:
         target_before = rs.target
         rs = _pass_reached_landmarks(graphs, rs, self.threshold)
         out_of_budget = move & (rs.target == target_before) & (rs.budget_used >= self.patience)
-        rs, policy_state = _fail(graphs, rs, policy_state, out_of_budget)
+        rs, restart_out_of_budget = _fail(graphs, rs, out_of_budget)
+        # A step is a STOP or a move, so at most one of the two failures placed the agent: one
+        # gather and select of the `[T, H]` suffix state per step, not one per failure check.
+        restart = jnp.maximum(restart_at_stop, restart_out_of_budget)
+        restarted = jax.tree_util.tree_map(lambda s: s[jnp.maximum(restart, 0)], rs.suffix_states)
+        policy_state = _select(restart >= 0, restarted, policy_state)
         return _pass_reached_landmarks(graphs, rs, self.threshold), policy_state
 
 

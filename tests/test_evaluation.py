@@ -7,7 +7,7 @@ import jax.numpy as jnp
 import numpy as np
 import pytest
 
-from lrxr import baselines, evaluation, metrics, reinit
+from lrxr import baselines, evaluation, metrics, reinit, rollout
 from lrxr.data import load_fgr2r, load_r2r
 from lrxr.data.batching import PaddingBudget, make_batch
 from lrxr.data.episode import Episode
@@ -208,6 +208,53 @@ def test_budget_exhaustion_places_the_agent_at_each_landmark(line):
     assert segments[1] == [2, 1, 0, 1, 0, 1, 0, 1, 0, 1, 0]
     assert segments[2] == [4, 3, 2, 1, 0, 1, 0, 1, 0, 1, 0]
     assert record.failure_node[0].tolist() == [0, 0, 0]
+
+
+def _instruction_clock(slot_of):
+    """A policy whose state is `[instruction length, actions since it started]`; it always takes
+    `slot_of(size)` and writes its state into that action's logit (`100 * length + actions`),
+    so the rollout's logits show which instruction each action was chosen under."""
+
+    def start(params, tokens, length, key=None):
+        del params, tokens, key
+        return jnp.stack([length, jnp.zeros((), jnp.int32)])
+
+    def act(params, state, observation, key):
+        del params, key
+        size = observation.candidate_mask.shape[-1]
+        clock = (100 * state[0] + state[1]).astype(jnp.float32)
+        return state.at[1].add(1), jnp.where(jnp.arange(size) == slot_of(size), clock, -jnp.inf)
+
+    return Policy(start=start, act=act)
+
+
+@pytest.mark.parametrize(
+    ("slot_of", "actions_per_landmark"),
+    [(lambda size: 0, 10), (lambda size: size - 1, 1)],
+    ids=["budget_exhausted", "stopped_early"],
+)
+def test_a_placed_agent_restarts_from_the_remaining_instructions(
+    line, slot_of, actions_per_landmark
+):
+    # Both failures (ten actions without reaching the landmark, or a STOP before the last one)
+    # place the agent and restart its state from SI_{i+1} .. SI_n, whose lengths are 6, 4, 2.
+    graphs, episode, vocab, budget = line
+    batch = make_batch([episode], graphs, vocab, budget)
+    _, steps = rollout.jit_rollout(
+        jax.random.key(0),
+        _instruction_clock(slot_of),
+        None,
+        jax.device_put(graphs),
+        None,
+        batch,
+        max_steps=0,
+        transition=reinit.Reinitialization(),
+    )
+    size = steps.logits.shape[-1]
+    taken = np.asarray(steps.logits[:, 0, :]).max(axis=-1)
+    expected = [100 * n + k for n in (6, 4, 2) for k in range(actions_per_landmark)]
+    assert taken[: len(expected)].tolist() == expected, size
+    assert np.asarray(steps.action[: len(expected), 0]).tolist() == [slot_of(size)] * len(expected)
 
 
 def test_teacher_on_the_line_reaches_every_landmark(line):
