@@ -22,7 +22,8 @@ Checkpoints (every validation, all kept, so RL can branch from any of them) go t
 (default `runs/curves`); each finished curve is written to `--results` as `<name>.json` at
 once, with `curves.json`, `curves.md` and `curves.png` (SR, nDTW, SA and LN against updates for
 both splits) once all are there. A run stopped at any point continues from where it was, and a
-finished curve is read back, never retrained.
+finished curve is read back, never retrained. A table run with `--curves <out>` adopts these
+checkpoints for the rows the curves trained (`lrxr.paper.adopt`) instead of training them again.
 """
 
 from __future__ import annotations
@@ -42,6 +43,7 @@ from lrxr import faults, plots
 from lrxr.checkpoint import Checkpointer
 from lrxr.config import ConfigError, cli, to_dict, usage_error, writable_dir
 from lrxr.experiment_data import ExperimentData
+from lrxr.paper.adopt import curve_name
 from lrxr.paper.tables import (
     DataRequest,
     PaperModel,
@@ -246,7 +248,7 @@ def run_curves(command: CurvesCommand, config: TableConfig, log=print) -> dict:
     curves: dict[str, Curve] = {}
     for number in il_models:
         model = table3.TABLE.model(number)
-        name = f"il{number}"
+        name = curve_name(model)
         curves[name] = _read_or_train(
             results / f"{name}.json",
             lambda model=model, name=name: _train_curve(
@@ -262,7 +264,7 @@ def run_curves(command: CurvesCommand, config: TableConfig, log=print) -> dict:
                 f"--rl-rewards {reward!r}: the RL rows from #{command.branch} have "
                 f"{', '.join(r for r in rows if r)}"
             )
-        name = f"rl{command.branch}_{reward}"
+        name = curve_name(rows[reward])
         curves[name] = _read_or_train(
             results / f"{name}.json",
             lambda model=rows[reward], name=name: _train_curve(

@@ -52,6 +52,7 @@ from lrxr.data.location import NO_DATA_MESSAGE, find_data_dir
 from lrxr.experiment_data import DATA_FIELDS, ExperimentData, RealDataConfig
 from lrxr.features import FeatureError
 from lrxr.graphs import GraphError
+from lrxr.paper.adopt import adopt_curve
 from lrxr.paper.episodes import episode_record, format_record
 from lrxr.policy import PolicyConfig, count_parameters
 from lrxr.presets import CPU_POLICY, CPU_TRAIN, CPU_WORLD
@@ -355,7 +356,9 @@ def seed_statistics(values: Mapping[str, float], splits, metrics, seeds: int) ->
     return out
 
 
-def _train_model(model, spec, config, data, out: Path, log, resume_command=None) -> dict:
+def _train_model(
+    model, spec, config, data, out: Path, log, resume_command=None, curves: Path | None = None
+) -> dict:
     train_config = model_train_config(model, spec, config.train)
     model_dir = out / f"model{model.number}"
     run_config = {"table": spec.name, "model": dataclasses.asdict(model), **to_dict(config)}
@@ -388,7 +391,11 @@ def _train_model(model, spec, config, data, out: Path, log, resume_command=None)
         with faults.in_run(model_dir / "checkpoints", resume_command):
             _write_episodes(model, train_config, validation, episodes_path)
         return saved
-    start = None
+    start = adopted = None
+    if curves is not None and not (model_dir / "checkpoints").exists():
+        adopted = adopt_curve(
+            model, train_config, run_config, curves, model_dir / "checkpoints", log
+        )
     if model.branch and not (model_dir / "checkpoints").exists():
         start = _branch_start(trainer, train_config, out / f"model{model.branch}")
     log(
@@ -397,17 +404,14 @@ def _train_model(model, spec, config, data, out: Path, log, resume_command=None)
         f"{count_parameters(trainer.initial_params) // train_config.seeds:,} parameters"
     )
     result = trainer(resume=True, start=start)
-    last = result.history[-1]
+    step = train_config.il.iterations + train_config.rl.iterations
     validation = result.last_validation
-    if validation is None or validation.step != last["step"]:  # resumed at its last step
+    if validation is None or validation.step != step:  # resumed at its last step
         validation = validate(
-            last["step"],
-            trainer.eval_policy,
-            result.runner.params,
-            setup,
-            config.loop,
-            train_config,
+            step, trainer.eval_policy, result.runner.params, setup, config.loop, train_config
         )
+    # An adopted checkpoint has no validation logged in this folder: its values are these.
+    last = result.history[-1] if result.history else {"step": step, **validation.values()}
     metrics = sorted({k.split("/")[1] for k in last if k.count("/") == 1})
     summary = {
         "model": model.number,
@@ -419,6 +423,7 @@ def _train_model(model, spec, config, data, out: Path, log, resume_command=None)
         "step": last["step"],
         "splits": seed_statistics(last, data.validation, metrics, train_config.seeds),
         "train_seconds": result.seconds,
+        "adopted_from": None if adopted is None else str(adopted),
         "config": run_config,
     }
     with faults.in_run(model_dir / "checkpoints", resume_command):
@@ -507,11 +512,13 @@ def run_table(
     data_dir: Path | None = None,
     log=print,
     resume_command: str | None = None,
+    curves: Path | None = None,
 ) -> dict:
     """Trains (or reads back) the models `numbers` of `spec` into `out` and writes the table's
     JSON, Markdown and figure; returns the JSON summary. `data_dir` is the real data folder
     (with `config.data == "real"`); `resume_command` is what a signal's stop or a failed write
-    names as the way to continue."""
+    names as the way to continue; `curves` a folder of `experiments.curves` runs whose
+    checkpoints rows they trained adopt instead of training (`lrxr.paper.adopt`)."""
     started = time.perf_counter()
     out.mkdir(parents=True, exist_ok=True)
 
@@ -523,7 +530,7 @@ def run_table(
     pairs = frozenset(p for n in numbers for p in _il_pairs(spec.model(n), spec))
     data = spec.load(config, DataRequest(data_dir=data_dir, pairs=pairs), say)
     results = {
-        n: _train_model(spec.model(n), spec, config, data, out, say, resume_command)
+        n: _train_model(spec.model(n), spec, config, data, out, say, resume_command, curves)
         for n in numbers
     }
     splits = list(data.validation)
@@ -571,6 +578,10 @@ class Command:
     out: Path | None = None
     """The output folder (default `runs/<table>[-fast]`); an interrupted table resumes there:
     finished models are read back, the others continue from their last checkpoint."""
+    curves: Path | None = None
+    """A folder of `experiments.curves` runs (its `--out`): a row that a curve there trained
+    with this table's config, for at least the row's schedule, adopts the curve's checkpoint at
+    the row's last step instead of training (`lrxr.paper.adopt`)."""
 
 
 def main(spec: TableSpec, argv: Sequence[str] | None, *, description: str) -> int:
@@ -610,7 +621,14 @@ def main(spec: TableSpec, argv: Sequence[str] | None, *, description: str) -> in
         with faults.exit_on_fault(resume=resume):
             say = functools.partial(print, flush=True)
             summary = run_table(
-                spec, config, numbers, out, data_dir=data_dir, log=say, resume_command=resume
+                spec,
+                config,
+                numbers,
+                out,
+                data_dir=data_dir,
+                log=say,
+                resume_command=resume,
+                curves=command.curves,
             )
     except (ConfigError, DataError, FeatureError, GraphError) as err:
         usage_error(str(err))

@@ -132,6 +132,15 @@ class Validation:
     step: int
     splits: dict[str, tuple]
 
+    def values(self) -> dict[str, float]:
+        """Every split's metrics as `"split/metric"` values (with several seeds their means,
+        and each seed's under `"split/metric/seed<s>"`): what the loop logs and checkpoints."""
+        out: dict[str, float] = {}
+        for split, (found, _, _) in self.splits.items():
+            found = seed_mean(found) if isinstance(found, list) else found
+            out.update({f"{split}/{k}": v for k, v in found.items()})
+        return out
+
 
 @dataclasses.dataclass
 class TrainResult:
@@ -417,10 +426,7 @@ def make_train(
                 step, eval_policy, runner.params, setup, loop, config, device_graphs
             )
             validations[:] = [validation]
-            values: dict[str, float] = {}
-            for split, (found, _, _) in validation.splits.items():
-                found = found if multi is None else seed_mean(found)
-                values.update({f"{split}/{k}": v for k, v in found.items()})
+            values = validation.values()
             record = {"step": step, "phase": phase, **values}
             history.append(record)
             if logger is not None:

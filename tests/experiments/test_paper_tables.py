@@ -134,6 +134,36 @@ def test_curves_fast_train_il_then_rl_from_its_checkpoint_then_read_back(
     printed = capsys.readouterr().out
     assert "il13: read back" in printed and "rl13_focal_soft: read back" in printed
 
+    # The table adopts the curves' checkpoints for #13 (IL 20) and #17 (RL 10 from it): no
+    # training, and each row's validation is the one its curve logged at that step. Trained
+    # instead, the rows end with exactly the same results.
+    table = ["--fast", "--models", "17"]
+    adopted, trained = tmp_path / "adopted", tmp_path / "trained"
+    assert (
+        table3.main(
+            table3.TABLE, [*table, "--curves", str(out), "--out", str(adopted)], description=""
+        )
+        == 0
+    )
+    printed = capsys.readouterr().out
+    assert "adopted step 20 of curve il13" in printed
+    assert "adopted step 30 of curve rl13_focal_soft" in printed
+    assert "starting fresh" not in printed
+    assert table3.main(table3.TABLE, [*table, "--out", str(trained)], description="") == 0
+    by_adoption = json.loads((adopted / "table3.json").read_text())["results"]
+    by_training = json.loads((trained / "table3.json").read_text())["results"]
+    for number, curve in (("13", il), ("17", rl)):
+        assert by_adoption[number]["adopted_from"].endswith(
+            f"{curve['name']}/checkpoints/{curve['records'][-1]['step']}"
+        )
+        assert by_training[number]["adopted_from"] is None
+        assert by_adoption[number]["splits"] == by_training[number]["splits"], number
+        record = curve["records"][-1]
+        for split, stats in by_adoption[number]["splits"].items():
+            for metric, per_seed in stats["per_seed"].items():
+                logged = [record[f"{split}/{metric}/seed{s}"] for s in range(2)]
+                assert per_seed == logged, (number, split, metric)
+
 
 @pytest.mark.slow
 def test_table2_fast_has_every_model_and_the_paper_numbers(tmp_path, monkeypatch):
