@@ -513,12 +513,14 @@ def run_table(
     log=print,
     resume_command: str | None = None,
     curves: Path | None = None,
+    results: Path | None = None,
 ) -> dict:
     """Trains (or reads back) the models `numbers` of `spec` into `out` and writes the table's
     JSON, Markdown and figure; returns the JSON summary. `data_dir` is the real data folder
     (with `config.data == "real"`); `resume_command` is what a signal's stop or a failed write
     names as the way to continue; `curves` a folder of `experiments.curves` runs whose
-    checkpoints rows they trained adopt instead of training (`lrxr.paper.adopt`)."""
+    checkpoints rows they trained adopt instead of training (`lrxr.paper.adopt`); `results` a
+    folder that gets a copy of every result file (not the checkpoints) as soon as it exists."""
     started = time.perf_counter()
     out.mkdir(parents=True, exist_ok=True)
 
@@ -529,30 +531,43 @@ def run_table(
         raise ConfigError(f"--data {config.data} with data folder {data_dir}")
     pairs = frozenset(p for n in numbers for p in _il_pairs(spec.model(n), spec))
     data = spec.load(config, DataRequest(data_dir=data_dir, pairs=pairs), say)
-    results = {
-        n: _train_model(spec.model(n), spec, config, data, out, say, resume_command, curves)
-        for n in numbers
-    }
+    found = {}
+    for n in numbers:
+        found[n] = _train_model(spec.model(n), spec, config, data, out, say, resume_command, curves)
+        if results is not None:
+            _publish(out / f"model{n}", results / f"model{n}", ("result.json", EPISODES_FILE))
     splits = list(data.validation)
     summary = {
         "table": spec.name,
         "models": list(numbers),
         "seeds": config.train.seeds,
         "data": config.data if data_dir is None else f"real ({data_dir})",
-        "results": {str(n): r for n, r in results.items()},
+        "results": {str(n): r for n, r in found.items()},
         "paper": {str(n): v for n, v in spec.paper.items()},
         "notes": data.notes,
         "wall_time_s": time.perf_counter() - started,
     }
     text = json.dumps(summary, indent=2, default=float)
     faults.write_atomic(out / f"{spec.name}.json", text, what="the table's results")
-    markdown = markdown_table(spec, results, splits)
+    markdown = markdown_table(spec, found, splits)
     if data.notes:
         markdown += "\n" + "\n".join(f"- {note}" for note in data.notes) + "\n"
     faults.write_atomic(out / f"{spec.name}.md", markdown, what="the table")
-    draw(spec, results, splits[-1], out / f"{spec.name}.png")
+    draw(spec, found, splits[-1], out / f"{spec.name}.png")
     say(f"wrote {out / spec.name}.json, .md and .png")
+    if results is not None:
+        _publish(out, results, [f"{spec.name}.{suffix}" for suffix in ("json", "md", "png")])
+        say(f"copied the result files to {results}")
     return summary
+
+
+def _publish(source: Path, target: Path, names: Sequence[str]) -> None:
+    """Copies the files `names` of `source` into `target` (created), each atomically."""
+    with faults.writing("the results folder", target):
+        target.mkdir(parents=True, exist_ok=True)
+    for name in names:
+        data = (source / name).read_bytes()
+        faults.write_atomic(target / name, data, what=f"the copy of {source / name}")
 
 
 # ----------------------------------------------------------------------------- command line
@@ -582,6 +597,10 @@ class Command:
     """A folder of `experiments.curves` runs (its `--out`): a row that a curve there trained
     with this table's config, for at least the row's schedule, adopts the curve's checkpoint at
     the row's last step instead of training (`lrxr.paper.adopt`)."""
+    results: Path | None = None
+    """A folder (in the repository, say) that gets a copy of each finished model's
+    `result.json` and `episodes.json` as soon as they exist, and of the table's JSON, Markdown
+    and figure; the checkpoints stay in `--out`."""
 
 
 def main(spec: TableSpec, argv: Sequence[str] | None, *, description: str) -> int:
@@ -618,6 +637,8 @@ def main(spec: TableSpec, argv: Sequence[str] | None, *, description: str) -> in
     try:
         numbers = parse_models(spec, command.models)
         writable_dir(out)
+        if command.results is not None:
+            writable_dir(command.results)
         with faults.exit_on_fault(resume=resume):
             say = functools.partial(print, flush=True)
             summary = run_table(
@@ -629,6 +650,7 @@ def main(spec: TableSpec, argv: Sequence[str] | None, *, description: str) -> in
                 log=say,
                 resume_command=resume,
                 curves=command.curves,
+                results=command.results,
             )
     except (ConfigError, DataError, FeatureError, GraphError) as err:
         usage_error(str(err))

@@ -50,9 +50,18 @@ def _check_episodes(out, saved, metrics, seeds, landmarks):
 @pytest.mark.slow
 def test_table3_fast_runs_every_model_then_reads_them_back(tmp_path, monkeypatch, capsys):
     monkeypatch.setenv("LRXR_CACHE_DIR", str(tmp_path / "cache"))
-    out = tmp_path / "table3"
-    assert table3.main(table3.TABLE, ["--fast", "--out", str(out)], description="") == 0
+    out, published = tmp_path / "table3", tmp_path / "published"
+    args = ["--fast", "--out", str(out), "--results", str(published)]
+    assert table3.main(table3.TABLE, args, description="") == 0
     saved = _check_results(out / "table3.json", range(7, 19), TABLE3_METRICS, seeds=2)
+    # --results holds a copy of every result file and no checkpoint.
+    copied = sorted(str(p.relative_to(published)) for p in published.rglob("*") if p.is_file())
+    expected = [
+        f"model{n}/{name}" for n in range(7, 19) for name in ("episodes.json", "result.json")
+    ]
+    assert copied == sorted(expected + ["table3.json", "table3.md", "table3.png"])
+    for name in copied:
+        assert (published / name).read_bytes() == (out / name).read_bytes(), name
     _check_episodes(out, saved, TABLE3_METRICS, seeds=2, landmarks=True)
     # The RL rows continue #13's IL phase: they start where it stopped.
     assert {saved["results"][str(n)]["branch"] for n in range(14, 19)} == {13}
