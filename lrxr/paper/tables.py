@@ -357,19 +357,34 @@ def seed_statistics(values: Mapping[str, float], splits, metrics, seeds: int) ->
 
 
 def _train_model(
-    model, spec, config, data, out: Path, log, resume_command=None, curves: Path | None = None
+    model,
+    spec,
+    config,
+    data,
+    out: Path,
+    log,
+    resume_command=None,
+    curves: Path | None = None,
+    results: Path | None = None,
 ) -> dict:
     train_config = model_train_config(model, spec, config.train)
     model_dir = out / f"model{model.number}"
     run_config = {"table": spec.name, "model": dataclasses.asdict(model), **to_dict(config)}
     run_config["train"] = to_dict(train_config)
     result_path, episodes_path = model_dir / "result.json", model_dir / EPISODES_FILE
+    published = None if results is None else results / f"model{model.number}"
+    if (
+        not result_path.exists()
+        and published is not None
+        and all((published / name).exists() for name in ("result.json", EPISODES_FILE))
+    ):  # finished on another machine (its --out is gone): the copy is the result
+        result_path, episodes_path = published / "result.json", published / EPISODES_FILE
     saved = None
     if result_path.exists():
         saved = json.loads(result_path.read_text())
         if saved.get("config") != json.loads(json.dumps(run_config)):
             raise ConfigError(
-                f"{result_path} was written with another config; use another --out or remove it"
+                f"{result_path} was written with another config; use another folder or remove it"
             )
         log(f"model #{model.number}: read back from {result_path}")
         if episodes_path.exists():
@@ -520,7 +535,8 @@ def run_table(
     (with `config.data == "real"`); `resume_command` is what a signal's stop or a failed write
     names as the way to continue; `curves` a folder of `experiments.curves` runs whose
     checkpoints rows they trained adopt instead of training (`lrxr.paper.adopt`); `results` a
-    folder that gets a copy of every result file (not the checkpoints) as soon as it exists."""
+    folder that gets a copy of every result file (not the checkpoints) as soon as it exists,
+    and whose finished models are read back when `out` lacks them."""
     started = time.perf_counter()
     out.mkdir(parents=True, exist_ok=True)
 
@@ -533,8 +549,10 @@ def run_table(
     data = spec.load(config, DataRequest(data_dir=data_dir, pairs=pairs), say)
     found = {}
     for n in numbers:
-        found[n] = _train_model(spec.model(n), spec, config, data, out, say, resume_command, curves)
-        if results is not None:
+        found[n] = _train_model(
+            spec.model(n), spec, config, data, out, say, resume_command, curves, results
+        )
+        if results is not None and (out / f"model{n}" / "result.json").exists():
             _publish(out / f"model{n}", results / f"model{n}", ("result.json", EPISODES_FILE))
     splits = list(data.validation)
     summary = {
@@ -600,7 +618,8 @@ class Command:
     results: Path | None = None
     """A folder (in the repository, say) that gets a copy of each finished model's
     `result.json` and `episodes.json` as soon as they exist, and of the table's JSON, Markdown
-    and figure; the checkpoints stay in `--out`."""
+    and figure; the checkpoints stay in `--out`. A model finished there but not in `--out`
+    (another machine's run) is read back from it, not retrained."""
 
 
 def main(spec: TableSpec, argv: Sequence[str] | None, *, description: str) -> int:

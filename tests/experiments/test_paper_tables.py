@@ -62,6 +62,14 @@ def test_table3_fast_runs_every_model_then_reads_them_back(tmp_path, monkeypatch
     assert copied == sorted(expected + ["table3.json", "table3.md", "table3.png"])
     for name in copied:
         assert (published / name).read_bytes() == (out / name).read_bytes(), name
+    # On a machine without the checkpoints folder, the copies are the results: nothing trains.
+    capsys.readouterr()
+    elsewhere = ["--fast", "--out", str(tmp_path / "elsewhere"), "--results", str(published)]
+    assert table3.main(table3.TABLE, [*elsewhere, "--models", "7,17"], description="") == 0
+    printed = capsys.readouterr().out
+    for number in (7, 13, 17):
+        assert f"model #{number}: read back from {published / f'model{number}'}" in printed
+    assert "starting fresh" not in printed and "resuming" not in printed
     _check_episodes(out, saved, TABLE3_METRICS, seeds=2, landmarks=True)
     # The RL rows continue #13's IL phase: they start where it stopped.
     assert {saved["results"][str(n)]["branch"] for n in range(14, 19)} == {13}
