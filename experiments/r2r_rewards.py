@@ -445,6 +445,7 @@ def main(argv: Sequence[str] | None = None) -> int:
     resume = faults.resume_command("python -m experiments.r2r_rewards", args, out, flag=None)
     try:
         writable_dir(out)
+        writable_dir(results_dir)  # before hours of training, not after
         with faults.exit_on_fault(resume=resume):
             results = run(
                 command.config,
@@ -453,11 +454,8 @@ def main(argv: Sequence[str] | None = None) -> int:
                 log=lambda m: print(m, flush=True),
                 resume_command=resume,
             )
-            writable_dir(results_dir)
-            text = json.dumps(results, indent=2, default=float)
-            faults.write_atomic(results_dir / "rewards.json", text, what="the results")
             table = markdown(results)
-            faults.write_atomic(results_dir / "rewards.md", table, what="the results table")
+            faults.write_results(results_dir, "rewards", results, table)
     except (ConfigError, DataError) as err:
         usage_error(str(err))
     print(table)
