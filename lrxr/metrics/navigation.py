@@ -88,6 +88,18 @@ def _last(path: jax.Array, length: jax.Array) -> jax.Array:
     return path[jnp.clip(length - 1, 0, path.shape[0] - 1)]
 
 
+def _ordered_sum(values: jax.Array) -> jax.Array:
+    """The sum of a vector added first to last, one element at a time.
+
+    `jnp.sum`'s reduction order is XLA's choice and follows the shape of the batch an episode
+    is scored in, so an episode's PL (and SPL, CLS) would change in the last bits with the
+    batch size; a loop's adds keep their order under `vmap`, so an episode scores the same in
+    any batch."""
+    return jax.lax.fori_loop(
+        0, values.shape[0], lambda i, total: total + values[i], jnp.zeros((), values.dtype)
+    )
+
+
 def _pair(distances: jax.Array, a: jax.Array, b: jax.Array) -> jax.Array:
     return distances[a, b]
 
@@ -157,7 +169,7 @@ def path_length_single(distances, path, length):
     p = _sanitize(path, length)
     steps = distances[p[:-1], p[1:]]
     moved = jnp.arange(1, path.shape[0]) < length
-    return jnp.sum(jnp.where(moved, steps, jnp.zeros((), steps.dtype)))
+    return _ordered_sum(jnp.where(moved, steps, jnp.zeros((), steps.dtype)))
 
 
 def sdtw_single(
@@ -208,7 +220,7 @@ def cls_single(
     )
     closeness = jnp.exp(-jnp.min(to_prediction, axis=1) / threshold)
     closeness = jnp.where(_positions_mask(reference_length, lr), closeness, 0.0)
-    coverage = jnp.sum(closeness) / reference_length.astype(closeness.dtype)
+    coverage = _ordered_sum(closeness) / reference_length.astype(closeness.dtype)
     reference_path = path_length_single(distances, reference, reference_length)
     predicted_path = path_length_single(distances, prediction, prediction_length)
     expected = jnp.where(coverage > 0, coverage * reference_path, 0.0)

@@ -87,3 +87,25 @@ def test_trajectory_metrics_equal_the_metrics_on_full_tables(graphs):
     jitted = jax.jit(metrics.trajectory_metrics)(jnp.asarray(stack), scan_index, q, n, r, m)
     for key in KEYS:
         np.testing.assert_array_equal(np.asarray(jitted[key]), np.asarray(values[key]), key)
+
+
+def test_an_episode_scores_the_same_in_any_batch(graphs):
+    """Scored alone, in batches of 16 or all 256 at once, every episode gets the same values
+    bit for bit: what makes an evaluation at one batch size and `lrxr.evaluate` at another
+    agree exactly. (With `jnp.sum` in PL and CLS, a batch of 64 against one of 256 moved PL
+    in the last bits for 114 of 256 real walks.)"""
+    rng = np.random.default_rng(11)
+    stack = jnp.asarray(np.stack([g.distances for g in graphs]))
+    scan_index = rng.integers(0, len(graphs), 256).astype(np.int32)
+    q, n = pad([random_walk(graphs[s], rng, int(rng.integers(1, 22))) for s in scan_index], 21)
+    r, m = pad([random_walk(graphs[s], rng, int(rng.integers(2, 8))) for s in scan_index], 7)
+    score = jax.jit(metrics.trajectory_metrics)
+    whole = score(stack, scan_index, q, n, r, m)
+    for size in (16, 1):
+        parts = [
+            score(stack, *(x[i : i + size] for x in (scan_index, q, n, r, m)))
+            for i in range(0, 32 if size == 1 else 256, size)
+        ]
+        for key in KEYS:
+            joined = np.concatenate([np.asarray(p[key]) for p in parts])
+            np.testing.assert_array_equal(joined, np.asarray(whole[key])[: len(joined)], key)
