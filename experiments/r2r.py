@@ -139,7 +139,10 @@ def fast_config() -> R2RConfig:
             il=ILConfig(iterations=20),
             rl=dataclasses.replace(base.train.rl, iterations=10),
         ),
-        loop=dataclasses.replace(base.loop, eval_every=1000, eval_max_episodes=64),
+        # Evaluation batches of 64: the prefix splits hold 63 instructions (21 paths).
+        loop=dataclasses.replace(
+            base.loop, eval_every=1000, eval_max_episodes=64, eval_batch_size=64
+        ),
         max_train_episodes=640,
         max_eval_paths=21,
     )
