@@ -374,7 +374,9 @@ def _counts(claim: Mapping) -> str:
 def _claim_section(claim: Mapping) -> list[str]:
     parts = [f"### {claim['name']}: {claim['statement']}", ""]
     if claim["missing"]:
-        return [*parts, "**not run**: missing " + "; ".join(claim["missing"]), ""]
+        missing = claim["missing"]
+        what = missing[0] if missing[0].startswith("no --") else "missing " + "; ".join(missing)
+        return [*parts, f"**not run**: {what}", ""]
     n = len(claim["comparisons"])
     counts = f"{n} comparison{'s' if n > 1 else ''}: {_counts(claim)}"
     parts += [f"**{claim['verdict']}** ({counts})", ""]

@@ -182,6 +182,7 @@ def test_missing_models_are_named_and_bad_files_are_errors(tmp_path, capsys):
     assert claims.main(["--table3", str(table3), "--out", str(out), "--draws", "200"]) == 0
     markdown = (out / "CLAIMS.md").read_text()
     assert f"**not run**: missing {table3 / 'model17' / 'episodes.json'}" in markdown
+    assert "**not run**: no --table2 folder given" in markdown
     capsys.readouterr()
 
     # Another model's episodes: the file and the split are named.
