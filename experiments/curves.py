@@ -274,7 +274,7 @@ def run_curves(command: CurvesCommand, config: TableConfig, log=print) -> dict:
                 config,
                 command,
                 (il_schedule, command.rl_cap),
-                command.out / f"il{command.branch}",
+                command.out / curve_name(table3.TABLE.model(command.branch)),
                 log,
             ),
             log,

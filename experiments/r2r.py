@@ -379,8 +379,7 @@ def run(
     # Navigation is scored on R2R; FG-R2R (the same val paths) adds only re-initialization.
     # Re-initialization batches no larger than the FG-R2R splits need (rounded up to a multiple
     # of the mesh's devices, which must divide a batch): a prefix run's padding rows would still
-    # run every step of the 80-step horizon. Full splits keep `eval_batch_size`. Only here: the
-    # standard scores are compared with `lrxr.evaluate`'s, which are exact at one batch size.
+    # run every step of the 80-step horizon. Full splits keep `eval_batch_size`.
     devices = sharding.make_mesh(config.loop.devices).size
     largest = max(len(episodes) for episodes in fgr2r.values())
     reinit_options = dict(

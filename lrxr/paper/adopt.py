@@ -80,7 +80,6 @@ def adopt_curve(
     run = curves / curve_name(model)
     stored = read_config(run / "checkpoints")
     step = train.il.iterations + train.rl.iterations
-    why = None
     if stored is None:
         why = f"no curve run at {run}"
     else:
