@@ -449,6 +449,83 @@ def _train_model(
     return summary
 
 
+# A rescored model may differ from its source only in these config entries: the world's unseen
+# houses and val_unseen instructions (the generator draws them after, and apart from, the train
+# and val_seen houses, so the training data and the vocabulary stay the same), and how the
+# evaluation is batched and how much of each split it scores (the last checkpoint is scored,
+# so nothing that validation chose during training changes).
+RESCORE_FREE = (
+    ("world", "unseen_houses"),
+    ("world", "val_unseen_instructions"),
+    ("loop", "eval_batch_size"),
+    ("loop", "eval_max_episodes"),
+)
+
+
+def _without(config: Mapping, paths) -> dict:
+    config = json.loads(json.dumps(config))
+    for section, name in paths:
+        config.get(section, {}).pop(name, None)
+    return config
+
+
+def _rescore_model(model, spec, config, data, out: Path, source: Path, log) -> dict:
+    """Scores the last checkpoint of `source/model<N>` (a finished model of another `--out`) on
+    this config's validation splits and writes its `result.json` and `episodes.json` into
+    `out/model<N>`, training nothing; read back when both exist."""
+    train_config = model_train_config(model, spec, config.train)
+    run_config = {"table": spec.name, "model": dataclasses.asdict(model), **to_dict(config)}
+    run_config["train"] = to_dict(train_config)
+    model_dir, source_dir = out / f"model{model.number}", source / f"model{model.number}"
+    result_path, episodes_path = model_dir / "result.json", model_dir / EPISODES_FILE
+    if result_path.exists() and episodes_path.exists():
+        saved = json.loads(result_path.read_text())
+        if saved.get("config") != json.loads(json.dumps(run_config)):
+            raise ConfigError(
+                f"{result_path} was written with another config; use another folder or remove it"
+            )
+        log(f"model #{model.number}: read back from {result_path}")
+        return saved
+    source_result = source_dir / "result.json"
+    if not source_result.exists() or not (source_dir / "checkpoints").is_dir():
+        raise ConfigError(
+            f"--rescore: model #{model.number} is not finished in {source} "
+            f"(no {source_result} or no checkpoints beside it)"
+        )
+    found = json.loads(source_result.read_text())
+    theirs, ours = _without(found["config"], RESCORE_FREE), _without(run_config, RESCORE_FREE)
+    if theirs != ours:
+        differ = sorted(k for k in set(theirs) | set(ours) if theirs.get(k) != ours.get(k))
+        raise ConfigError(
+            f"--rescore: {source_result} was trained with another config (its "
+            f"{', '.join(differ)} differ from this run's); only "
+            f"{', '.join('.'.join(p) for p in RESCORE_FREE)} may change"
+        )
+    setup = model_setup(model, spec, data)
+    trainer = make_train(train_config, setup, None, loop=config.loop)
+    log(f"model #{model.number}: scoring the step-{found['step']} checkpoint of {source_dir}")
+    validation = _last_checkpoint(
+        trainer, train_config, setup, config.loop, source_dir, found["step"]
+    )
+    values = {"step": validation.step, **validation.values()}
+    metrics = sorted({k.split("/")[1] for k in values if k.count("/") == 1})
+    summary = {
+        **{k: found[k] for k in ("model", "label", "pairs", "reward", "branch", "seeds")},
+        "step": validation.step,
+        "splits": seed_statistics(values, data.validation, metrics, train_config.seeds),
+        "train_seconds": found["train_seconds"],
+        "adopted_from": found.get("adopted_from"),
+        "rescored_from": str(source_dir),
+        "config": run_config,
+    }
+    with faults.writing("the model's folder", model_dir):
+        model_dir.mkdir(parents=True, exist_ok=True)
+    _write_episodes(model, train_config, validation, episodes_path)
+    text = json.dumps(summary, indent=2, default=float)
+    faults.write_atomic(result_path, text, what=f"model #{model.number}'s result")
+    return summary
+
+
 # ----------------------------------------------------------------------------- the table
 
 
@@ -529,6 +606,7 @@ def run_table(
     resume_command: str | None = None,
     curves: Path | None = None,
     results: Path | None = None,
+    rescore: Path | None = None,
 ) -> dict:
     """Trains (or reads back) the models `numbers` of `spec` into `out` and writes the table's
     JSON, Markdown and figure; returns the JSON summary. `data_dir` is the real data folder
@@ -536,7 +614,9 @@ def run_table(
     names as the way to continue; `curves` a folder of `experiments.curves` runs whose
     checkpoints rows they trained adopt instead of training (`lrxr.paper.adopt`); `results` a
     folder that gets a copy of every result file (not the checkpoints) as soon as it exists,
-    and whose finished models are read back when `out` lacks them."""
+    and whose finished models are read back when `out` lacks them; `rescore` another table's
+    `out` whose finished models are scored on this config's validation splits instead of
+    training (`RESCORE_FREE` says what may differ from their config)."""
     started = time.perf_counter()
     out.mkdir(parents=True, exist_ok=True)
 
@@ -549,9 +629,12 @@ def run_table(
     data = spec.load(config, DataRequest(data_dir=data_dir, pairs=pairs), say)
     found = {}
     for n in numbers:
-        found[n] = _train_model(
-            spec.model(n), spec, config, data, out, say, resume_command, curves, results
-        )
+        if rescore is not None:
+            found[n] = _rescore_model(spec.model(n), spec, config, data, out, rescore, say)
+        else:
+            found[n] = _train_model(
+                spec.model(n), spec, config, data, out, say, resume_command, curves, results
+            )
         if results is not None and (out / f"model{n}" / "result.json").exists():
             _publish(out / f"model{n}", results / f"model{n}", ("result.json", EPISODES_FILE))
     splits = list(data.validation)
@@ -620,6 +703,12 @@ class Command:
     `result.json` and `episodes.json` as soon as they exist, and of the table's JSON, Markdown
     and figure; the checkpoints stay in `--out`. A model finished there but not in `--out`
     (another machine's run) is read back from it, not retrained."""
+    rescore: Path | None = None
+    """Another `--out` of this table, with its checkpoints: score its finished models on this
+    run's validation splits, training nothing (say, on a larger val_unseen:
+    `--world.unseen-houses 20 --world.val-unseen-instructions 1000`). Their config must be
+    this one apart from the world's unseen houses and val_unseen instructions and
+    `--loop.eval-batch-size` and `--loop.eval-max-episodes`."""
 
 
 def main(spec: TableSpec, argv: Sequence[str] | None, *, description: str) -> int:
@@ -670,6 +759,7 @@ def main(spec: TableSpec, argv: Sequence[str] | None, *, description: str) -> in
                 resume_command=resume,
                 curves=command.curves,
                 results=command.results,
+                rescore=command.rescore,
             )
     except (ConfigError, DataError, FeatureError, GraphError) as err:
         usage_error(str(err))

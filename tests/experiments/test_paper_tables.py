@@ -6,6 +6,7 @@ from __future__ import annotations
 import json
 import math
 
+import numpy as np
 import pytest
 
 from experiments import claims, curves, table2, table3
@@ -117,6 +118,44 @@ def test_table3_fast_runs_every_model_then_reads_them_back(tmp_path, monkeypatch
         table3.main(table3.TABLE, [*args, "--train.il.iterations", "30"], description="")
     assert exit_info.value.code == 2
     assert "written with another config" in capsys.readouterr().err
+
+    # --rescore: the finished checkpoints scored on a val_unseen of twice the houses and
+    # episodes, training nothing. The first unseen house and its episodes are the same, so the
+    # old split is the new one's first half, scored exactly as before; val_seen is unchanged.
+    rescored = tmp_path / "rescored"
+    bigger = ["--world.unseen-houses", "2", "--world.val-unseen-instructions", "20"]
+    more = [*bigger, "--loop.eval-max-episodes", "40", "--rescore", str(out)]
+    rescore_args = ["--fast", "--out", str(rescored), "--models", "7,17", *more]
+    assert table3.main(table3.TABLE, rescore_args, description="") == 0
+    printed = capsys.readouterr().out
+    assert printed.count("checkpoint of") == 3  # #7, #13 (#17's branch), #17
+    assert "starting fresh" not in printed and "resuming" not in printed
+    for number in (7, 13, 17):
+        assert not (rescored / f"model{number}" / "checkpoints").exists()
+        before = read_episodes(out / f"model{number}" / "episodes.json")
+        after = read_episodes(rescored / f"model{number}" / "episodes.json")
+        assert after.step == before.step
+        old, new = before.split("val_unseen"), after.split("val_unseen")
+        assert len(new.instruction_ids) == 2 * len(old.instruction_ids) == 20
+        assert new.instruction_ids[:10] == old.instruction_ids
+        for name, values in old.per_seed.items():
+            np.testing.assert_allclose(new.per_seed[name][:, :10], values, atol=1e-6)
+            seen = after.split("val_seen").per_seed[name]
+            np.testing.assert_allclose(seen, before.split("val_seen").per_seed[name], atol=1e-6)
+        result = json.loads((rescored / f"model{number}" / "result.json").read_text())
+        assert result["rescored_from"] == str(out / f"model{number}")
+        assert result["config"]["world"]["unseen_houses"] == 2
+    # Read back when run again; a source trained with another config is refused by name.
+    assert table3.main(table3.TABLE, rescore_args, description="") == 0
+    assert capsys.readouterr().out.count("read back from") == 3
+    elsewhere = ["--fast", "--models", "7", *bigger, "--out", str(tmp_path / "r2")]
+    with pytest.raises(SystemExit):
+        table3.main(table3.TABLE, [*elsewhere, "--rescore", str(rescored)], description="")
+    assert "is not finished in" in capsys.readouterr().err
+    longer = [*elsewhere, "--rescore", str(out), "--train.il.iterations", "30"]
+    with pytest.raises(SystemExit):
+        table3.main(table3.TABLE, longer, description="")
+    assert "trained with another config (its train differ" in capsys.readouterr().err
 
 
 @pytest.mark.slow
