@@ -32,7 +32,7 @@ from lrxr.experiment_data import ExperimentData, RealFiles, assemble, open_real,
 from lrxr.paper import published
 from lrxr.paper.tables import DataRequest, PaperModel, TableConfig, TableSpec, main
 
-__all__ = ["MODELS", "PAPER", "TABLE", "load"]
+__all__ = ["HYPOTHESES", "MODELS", "PAPER", "TABLE", "load"]
 
 IL_MODELS = {
     7: ("sub",),
@@ -44,9 +44,15 @@ IL_MODELS = {
     13: ("sub", "synthesized", "complete"),
 }
 RL_REWARDS = {14: "ndtw", 15: "sr", 16: "fidelity", 17: "focal_soft", 18: "focal_hard"}
+# Not the paper's: each tests why one of its claims did not hold on our runs (issue 23).
+HYPOTHESES = {
+    19: "the hard focal reward (#18) loses more landmarks than the nDTW and fidelity rewards; "
+    "does adding the goal reward's term (#15's), which pays for stopping at the goal, fix it?",
+}
 MODELS = (
     *(PaperModel(n, pairs) for n, pairs in IL_MODELS.items()),
     *(PaperModel(n, IL_MODELS[13], reward=r, branch=13) for n, r in RL_REWARDS.items()),
+    PaperModel(19, IL_MODELS[13], reward="focal_hard+sr", branch=13),
 )
 PAPER = {
     n: {s: {**row[s], **published("table4")[n][s]} for s in row}
@@ -110,6 +116,7 @@ TABLE = TableSpec(
     figure_metrics=("sr", "ndtw", "sa", "ln_rate"),
     paper=PAPER,
     load=load,
+    hypotheses=HYPOTHESES,
 )
 
 

@@ -228,6 +228,8 @@ class TableSpec:
       paper: the paper's published numbers, `{model: {split: {metric: percent}}}`
         (`lrxr.paper`; what is not there is printed as "n/a").
       load: `load(config, DataRequest, log) -> ExperimentData`.
+      hypotheses: rows that are not the paper's, each with what it tests: run only when
+        `--models` names them, marked in the table, never compared with the paper's numbers.
     """
 
     name: str
@@ -237,26 +239,29 @@ class TableSpec:
     figure_metrics: tuple[str, ...]
     paper: Mapping[int, Mapping[str, Mapping[str, float]]]
     load: Callable[[TableConfig, DataRequest, Callable[[str], None]], ExperimentData]
+    hypotheses: Mapping[int, str] = dataclasses.field(default_factory=dict)
 
     @property
     def rl_rewards(self) -> tuple[str, ...]:
-        """The RL rewards of the table's models, in order."""
-        return tuple(dict.fromkeys(m.reward for m in self.models if m.reward))
+        """The RL reward terms of the table's models (a `+`-joined reward gives each of its
+        terms), in order."""
+        terms = (t for m in self.models if m.reward for t in m.reward.split("+"))
+        return tuple(dict.fromkeys(terms))
 
     def model(self, number: int) -> PaperModel:
         return {m.number: m for m in self.models}[number]
 
 
 def parse_models(spec: TableSpec, text: str | None) -> list[int]:
-    """The model numbers of a `--models 7,13,17` value (all when None), each RL model's IL
-    branch added in front of it.
+    """The model numbers of a `--models 7,13,17` value (all the paper's when None: hypothesis
+    rows only when named), each RL model's IL branch added in front of it.
 
     Raises:
       ConfigError: a number that is not a model of the table (the message lists them).
     """
     valid = [m.number for m in spec.models]
     if text is None or text.strip() in ("", "all"):
-        chosen = valid
+        chosen = [n for n in valid if n not in spec.hypotheses]
     else:
         try:
             chosen = [int(part) for part in text.split(",") if part.strip()]
@@ -291,7 +296,8 @@ def _il_pairs(model: PaperModel, spec: TableSpec) -> tuple[str, ...]:
 
 def model_setup(model: PaperModel, spec: TableSpec, data: ExperimentData) -> TrainSetup:
     """The `TrainSetup` of one row: its (IL branch's) pairs weighted 1 and the others 0, and
-    for an RL row its reward weighted 1 among the table's rewards."""
+    for an RL row its reward (each term of a `+`-joined one) weighted 1 among the table's
+    reward terms."""
     pairs = _il_pairs(model, spec)
     missing = [p for p in pairs if not data.sources.get(p)]
     if missing:
@@ -300,7 +306,7 @@ def model_setup(model: PaperModel, spec: TableSpec, data: ExperimentData) -> Tra
         weights={name: float(name in pairs) for name in data.sources},
         reward_weights=None
         if model.reward is None
-        else [float(r == model.reward) for r in spec.rl_rewards],
+        else [float(r in model.reward.split("+")) for r in spec.rl_rewards],
     )
 
 
@@ -565,7 +571,8 @@ def markdown_table(spec: TableSpec, results: Mapping[int, Mapping], splits) -> s
         rows = []
         for number, result in results.items():
             model = spec.model(number)
-            row = {"#": f"#{number}", "pairs": model.label, "RL reward": model.reward or "-"}
+            mark = " (hypothesis)" if number in spec.hypotheses else ""
+            row = {"#": f"#{number}{mark}", "pairs": model.label, "RL reward": model.reward or "-"}
             for split in splits:
                 for metric in metrics:
                     name = f"{split} {METRIC_NAMES[metric]}"
@@ -574,6 +581,8 @@ def markdown_table(spec: TableSpec, results: Mapping[int, Mapping], splits) -> s
             rows.append(row)
         columns += [c for c in rows[0] if c not in columns] if rows else []
         parts += [format_table(rows, columns, title=heading), ""]
+    tested = [f"- #{n} (hypothesis): {text}" for n, text in spec.hypotheses.items() if n in results]
+    parts += [*tested, ""] if tested else []
     return "\n".join(parts)
 
 

@@ -12,7 +12,7 @@ import pytest
 from experiments import claims, curves, table2, table3
 from lrxr.config import ConfigError
 from lrxr.paper.episodes import read_episodes
-from lrxr.paper.tables import parse_models
+from lrxr.paper.tables import model_setup, parse_models
 
 TABLE3_METRICS = ("ndtw", "sdtw", "sr", "sa", "ssa", "ln", "ln_rate")
 
@@ -157,6 +157,16 @@ def test_table3_fast_runs_every_model_then_reads_them_back(tmp_path, monkeypatch
         table3.main(table3.TABLE, longer, description="")
     assert "trained with another config (its train differ" in capsys.readouterr().err
 
+    # A hypothesis row trains only when named: from its branch's IL end, marked in the table.
+    hypothesis = ["--fast", "--out", str(out), "--models", "19"]
+    assert table3.main(table3.TABLE, hypothesis, description="") == 0
+    assert "model #13: read back from" in capsys.readouterr().out
+    row = json.loads((out / "model19" / "result.json").read_text())
+    assert (row["reward"], row["branch"]) == ("focal_hard+sr", 13)
+    assert row["step"] == saved["results"]["17"]["step"]
+    markdown = (out / "table3.md").read_text()
+    assert "| #19 (hypothesis) " in markdown and "- #19 (hypothesis): " in markdown
+
 
 @pytest.mark.slow
 def test_curves_fast_train_il_then_rl_from_its_checkpoint_then_read_back(
@@ -238,11 +248,28 @@ def test_table2_fast_has_every_model_and_the_paper_numbers(tmp_path, monkeypatch
     assert (out / "table2.png").stat().st_size > 10_000
 
 
+def test_a_joined_reward_weighs_each_of_its_terms_and_keeps_the_rows_program():
+    class Data:
+        sources = {"sub": [1], "synthesized": [1], "complete": [1]}
+
+        def setup(self, **kwargs):
+            return kwargs
+
+    spec = table3.TABLE
+    # #19's terms are already the table's: the RL rows keep their one summed reward.
+    assert spec.rl_rewards == ("ndtw", "sr", "fidelity", "focal_soft", "focal_hard")
+    assert model_setup(spec.model(19), spec, Data())["reward_weights"] == [0, 1, 0, 0, 1]
+    assert model_setup(spec.model(18), spec, Data())["reward_weights"] == [0, 0, 0, 0, 1]
+    assert model_setup(spec.model(13), spec, Data())["reward_weights"] is None
+    assert 19 in spec.hypotheses and 19 not in table3.PAPER
+
+
 def test_models_option_adds_branches_and_names_the_valid_models(capsys):
     assert parse_models(table3.TABLE, "17,8") == [8, 13, 17]
-    assert parse_models(table3.TABLE, None) == list(range(7, 19))
+    assert parse_models(table3.TABLE, None) == list(range(7, 19))  # the paper's rows
+    assert parse_models(table3.TABLE, "19") == [13, 19]  # a hypothesis row, when named
     for bad in ("7,99", "seven", ","):
-        with pytest.raises(ConfigError, match="has models 7,8,9,10,11,12,13,14,15,16,17,18"):
+        with pytest.raises(ConfigError, match="has models 7,8,9,10,11,12,13,14,15,16,17,18,19"):
             parse_models(table3.TABLE, bad)
     with pytest.raises(SystemExit) as exit_info:
         table2.main(table2.TABLE, ["--fast", "--models", "9"], description="")
