@@ -59,6 +59,7 @@ from lrxr.tables import format_table
 
 __all__ = [
     "CLAIMS",
+    "HYPOTHESES",
     "NO_BETTER_MARGIN",
     "ORDERINGS",
     "Args",
@@ -173,6 +174,19 @@ CLAIMS: tuple[Claim, ...] = (
         "table3",
         "#18 (hard focal) beats #15 (goal) and #16 (fidelity) on val_unseen SR and LN",
         _beats(18, (15, 16), ("sr", "ln")),
+    ),
+)
+
+# Not the paper's claims: hypotheses for why one of them did not hold on our runs, each over a
+# hypothesis row of the tables (`experiments.table3.HYPOTHESES`); no paper numbers.
+HYPOTHESES: tuple[Claim, ...] = (
+    Claim(
+        "goal-term-for-hard-focal",
+        "table3",
+        "#19 (hard focal + goal) beats #18 (hard focal) on val_unseen LN and SR: the hard focal "
+        "reward pays for passing the critical points but not for stopping at the goal, and the "
+        "goal term adds that",
+        _beats(19, (18,), ("ln", "sr")),
     ),
 )
 
@@ -297,39 +311,50 @@ def compute(folders: Mapping[TableName, Path | None], *, draws: int = 4000, seed
                 # NaN (every value tied, as with identical models) is null in JSON.
                 row["tau"] = {k: None if v != v else v for k, v in dataclasses.asdict(tau).items()}
             orderings.append(row)
-    claims = []
-    for claim in CLAIMS:
-        models = sorted({n for c in claim.comparisons for n in (c.a, c.b)})
-        missing = runs.missing(claim.table, models)
-        record = {
-            "name": claim.name,
-            "table": claim.table,
-            "statement": claim.statement,
-            "relation": claim.relation,
-            "missing": missing,
-            "verdict": "not run",
-            "comparisons": [],
+    claims = [_claim_record(claim, runs, options, paper=True) for claim in CLAIMS]
+    hypotheses = [_claim_record(claim, runs, options, paper=False) for claim in HYPOTHESES]
+    return {
+        "split": SPLIT,
+        "draws": draws,
+        "seed": seed,
+        "orderings": orderings,
+        "claims": claims,
+        "hypotheses": hypotheses,
+    }
+
+
+def _claim_record(claim: Claim, runs: _Runs, options: Mapping, *, paper: bool) -> dict:
+    """One claim's comparisons and verdict (the paper's differences beside ours with `paper`)."""
+    models = sorted({n for c in claim.comparisons for n in (c.a, c.b)})
+    missing = runs.missing(claim.table, models)
+    record = {
+        "name": claim.name,
+        "table": claim.table,
+        "statement": claim.statement,
+        "relation": claim.relation,
+        "missing": missing,
+        "verdict": "not run",
+        "comparisons": [],
+    }
+    differences = claim.paper_differences() if paper else {}
+    for comparison in claim.comparisons:
+        side, threshold = _side(claim, comparison.metric)
+        row = {
+            **dataclasses.asdict(comparison),
+            "paper": differences.get(comparison),
+            "cited": CITED.get(comparison),
+            "side": side,
+            "threshold": threshold,
         }
-        paper = claim.paper_differences()
-        for comparison in claim.comparisons:
-            side, threshold = _side(claim, comparison.metric)
-            row = {
-                **dataclasses.asdict(comparison),
-                "paper": paper[comparison],
-                "cited": CITED.get(comparison),
-                "side": side,
-                "threshold": threshold,
-            }
-            if not missing:
-                a, b = runs.metrics(claim.table, (comparison.a, comparison.b), comparison.metric)
-                found = _scaled(stats.paired_difference(a, b, **options), _units(comparison.metric))
-                row["ours"] = dataclasses.asdict(found)
-                row["verdict"] = stats.verdict(found, side, threshold)
-            record["comparisons"].append(row)
         if not missing:
-            record["verdict"] = _claim_verdict([c["verdict"] for c in record["comparisons"]])
-        claims.append(record)
-    return {"split": SPLIT, "draws": draws, "seed": seed, "orderings": orderings, "claims": claims}
+            a, b = runs.metrics(claim.table, (comparison.a, comparison.b), comparison.metric)
+            found = _scaled(stats.paired_difference(a, b, **options), _units(comparison.metric))
+            row["ours"] = dataclasses.asdict(found)
+            row["verdict"] = stats.verdict(found, side, threshold)
+        record["comparisons"].append(row)
+    if not missing:
+        record["verdict"] = _claim_verdict([c["verdict"] for c in record["comparisons"]])
+    return record
 
 
 # ----------------------------------------------------------------------------- CLAIMS.md
@@ -388,7 +413,7 @@ def _claim_section(claim: Mapping) -> list[str]:
                 "a - b": f"#{c['a']} - #{c['b']}",
                 "metric": METRIC_NAMES[metric],
                 "claimed": f"{'>' if c['side'] == 'above' else '<'} {c['threshold']:g}",
-                "paper": _signed(c["paper"], metric),
+                "paper": "" if c["paper"] is None else _signed(c["paper"], metric),
                 "text": "" if cited is None else _signed(cited, metric),
                 "ours": _signed(c["ours"]["estimate"], metric),
                 "95% CI": _ci(c["ours"], metric),
@@ -443,6 +468,17 @@ def render(result: Mapping, command: str) -> str:
     ]
     for claim in claims:
         lines += _claim_section(claim)
+    hypotheses = result.get("hypotheses", [])
+    if hypotheses:
+        lines += [
+            "## Hypotheses (not the paper's claims)",
+            "",
+            "Each tests, on a hypothesis row of the tables (not one of the paper's), why a claim "
+            "above does not hold here; the same statistics, no paper numbers.",
+            "",
+        ]
+        for claim in hypotheses:
+            lines += _claim_section(claim)
     return "\n".join(lines)
 
 

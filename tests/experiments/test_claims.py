@@ -124,7 +124,23 @@ def test_the_papers_own_numbers_make_every_claim_hold(paper_like, tmp_path):
     ]
     assert _row(markdown, "#11 - #9", "SSA")[1:3] == ["+3.3", "+3.5"]
     assert _row(markdown, "#4 - #1", "SR")[0] == "< 2"
-    assert "do not edit by hand" in markdown and "not run" not in markdown
+    paper_claims, hypotheses = markdown.split("## Hypotheses (not the paper's claims)")
+    assert "do not edit by hand" in paper_claims and "not run" not in paper_claims
+    assert "**not run**: missing" in hypotheses and "model19/episodes.json" in hypotheses
+
+
+def test_a_hypothesis_row_is_judged_like_a_claim_without_paper_numbers(tmp_path):
+    # #19 (hard focal + goal) scores as the paper's #18 does and our #18 as its #17: #19 loses
+    # fewer landmarks and succeeds more; the other way round, both comparisons reverse.
+    for swap, verdict in (({18: 17, 19: 18}, "holds"), ({19: 17}, "reversed")):
+        folder = _folder(tmp_path / verdict, "table3", [18, 19], swap=swap)
+        result = claims.compute({"table3": folder}, draws=200)
+        (hypothesis,) = result["hypotheses"]
+        assert hypothesis["name"] == "goal-term-for-hard-focal"
+        assert hypothesis["verdict"] == verdict
+        assert all(c["paper"] is None for c in hypothesis["comparisons"])
+        markdown = claims.render(result, "cmd")
+        assert _row(markdown, "#19 - #18", "LN")[1:3] == ["", ""]  # no paper, no text
 
 
 def test_a_swapped_pair_of_models_reverses_what_it_should(tmp_path):
