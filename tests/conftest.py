@@ -13,11 +13,15 @@ import pytest
 # Tests check results, not speed: compiling dominates this suite on a 2-core CPU, and these flags
 # make it cheap. XLA's cheapest backend optimisation roughly halves it; the legacy (non-MLIR)
 # fusion emitters and the plain scheduler cut the CPU seconds of the sharding module's
-# compile-bound workers from 230 to 131, with the same numbers. Set XLA_FLAGS to override.
+# compile-bound workers from 230 to 131, with the same numbers; skipping LLVM's expensive
+# passes and compiling each module in one piece (no codegen threads fighting the other
+# worker for the 2 cores) take 3-7% off the CPU seconds of a compile-bound test run beside
+# another. Set XLA_FLAGS to override.
 os.environ.setdefault(
     "XLA_FLAGS",
     "--xla_backend_optimization_level=0 --xla_cpu_use_fusion_emitters=false"
-    " --xla_cpu_enable_concurrency_optimized_scheduler=false",
+    " --xla_cpu_enable_concurrency_optimized_scheduler=false"
+    " --xla_llvm_disable_expensive_passes=true --xla_cpu_parallel_codegen_split_count=1",
 )
 
 # Compiling dominates this suite, and many tests (and the processes they start: sharding

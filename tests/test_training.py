@@ -59,19 +59,20 @@ def _params_equal(a, b):
 
 
 @pytest.mark.slow
-def test_resume_after_a_crash_ends_with_the_same_parameters(tiny_setup, tmp_path, capsys):
+def test_resume_after_a_crash_ends_with_the_same_parameters(
+    tiny_setup, reference, tmp_path, capsys
+):
+    uninterrupted = reference[0]  # the module's uninterrupted run (its IL and RL chunks)
     compiled_before = train_lib.run_chunk._cache_size()
-    uninterrupted = make_train(TINY, tiny_setup, tmp_path / "a", loop=LOOP)(resume=True)
-    assert (
-        f"no checkpoint in {tmp_path / 'a' / 'checkpoints'}: starting fresh"
-        in capsys.readouterr().out
-    )
     # Saving every 5 iterations, a crash at 5 leaves the checkpoint of step 5 behind.
     saving = dataclasses.replace(LOOP, save_every=5)
     crashed = make_train(TINY, tiny_setup, tmp_path / "b", loop=saving)
-    partial = crashed(resume=False, stop_at=5)
+    partial = crashed(resume=True, stop_at=5)
     assert int(partial.runner.step) == 5
-    capsys.readouterr()
+    assert (
+        f"no checkpoint in {tmp_path / 'b' / 'checkpoints'}: starting fresh"
+        in capsys.readouterr().out
+    )
     resumed = make_train(TINY, tiny_setup, tmp_path / "b", loop=saving)(resume=True)
     assert (
         f"resuming from checkpoint step 5 in {tmp_path / 'b' / 'checkpoints'}"
@@ -84,8 +85,9 @@ def test_resume_after_a_crash_ends_with_the_same_parameters(tiny_setup, tmp_path
     )
     # The final validation is the same number too (one per phase end: IL at 10, RL at 15).
     assert resumed.history[-1] == uninterrupted.history[-1]
-    # A restored runner is placed like a fresh one: the three runs share one IL and one RL chunk.
-    assert train_lib.run_chunk._cache_size() - compiled_before <= 2
+    # A restored runner is placed like a fresh one: the crashed and the resumed run compile
+    # nothing the uninterrupted one did not.
+    assert train_lib.run_chunk._cache_size() == compiled_before
 
 
 # ------------------------------------------------------------------ faults during a run
