@@ -48,8 +48,6 @@ def test_teacher_is_perfect_on_r2r(data_dir, real_graphs):
 
 def test_teacher_never_loses_a_landmark_on_fgr2r(real_graphs, fgr2r_val_seen):
     episodes, vocab, budget = fgr2r_val_seen
-    # Batches of 128: notebook 02 runs this very program, so one compile serves both (the
-    # suite's compilation cache).
     result = evaluation.evaluate_reinit(
         jax.random.key(0),
         baselines.teacher_policy,
@@ -59,7 +57,7 @@ def test_teacher_never_loses_a_landmark_on_fgr2r(real_graphs, fgr2r_val_seen):
         episodes,
         vocab,
         budget,
-        batch_size=128,
+        batch_size=256,
     )
     assert result.metrics["ln"] == 0 and result.metrics["goal_rate"] == 1.0
     assert 0 < result.metrics["sa"] <= 1 and result.metrics["ssa"] == result.metrics["sa"]
