@@ -401,7 +401,10 @@ def make_train(
                 runner = restored.state
                 print(f"resuming from checkpoint step {restored.step} in {checkpoints}", flush=True)
             elif resume:
-                print(f"no checkpoint in {checkpoints}: starting fresh", flush=True)
+                # A branched run names its start (the seeds of a seed axis share one step).
+                first = None if start is None else int(np.asarray(start.step).flat[0])
+                begin = "starting fresh" if first is None else f"starting from step {first}"
+                print(f"no checkpoint in {checkpoints}: {begin}", flush=True)
             if sharding.is_writer():  # the other processes of a distributed run log nothing
                 logger = MetricsLogger(
                     out / "metrics.jsonl",

@@ -160,7 +160,9 @@ def test_table3_fast_runs_every_model_then_reads_them_back(tmp_path, monkeypatch
     # A hypothesis row trains only when named: from its branch's IL end, marked in the table.
     hypothesis = ["--fast", "--out", str(out), "--models", "19"]
     assert table3.main(table3.TABLE, hypothesis, description="") == 0
-    assert "model #13: read back from" in capsys.readouterr().out
+    printed = capsys.readouterr().out
+    assert "model #13: read back from" in printed
+    assert f"model19/checkpoints: starting from step {il_steps}" in printed
     row = json.loads((out / "model19" / "result.json").read_text())
     assert (row["reward"], row["branch"]) == ("focal_hard+sr", 13)
     assert row["step"] == saved["results"]["17"]["step"]
