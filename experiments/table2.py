@@ -28,7 +28,8 @@ import sys
 from lrxr.data import complete_pairs, load_landmark_rxr, load_r2r, sub_pairs
 from lrxr.experiment_data import ExperimentData, RealFiles, assemble, open_real, open_world
 from lrxr.paper import published
-from lrxr.paper.tables import DataRequest, PaperModel, TableConfig, TableSpec, main
+from lrxr.paper.cli import main
+from lrxr.paper.tables import DataRequest, PaperModel, TableConfig, TableSpec
 
 __all__ = ["MODELS", "PAPER", "TABLE", "load"]
 

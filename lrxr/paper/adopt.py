@@ -27,7 +27,7 @@ from lrxr.checkpoint import read_config
 from lrxr.training.updates import TrainConfig
 
 if TYPE_CHECKING:
-    from lrxr.paper.tables import PaperModel
+    from lrxr.paper.spec import PaperModel
 
 __all__ = ["adopt_curve", "curve_name", "curve_mismatch"]
 

@@ -33,52 +33,52 @@ gets it by scoring its last checkpoint exactly as its last validation did, never
 from __future__ import annotations
 
 import dataclasses
-import functools
 import json
-import sys
 import time
-from collections.abc import Callable, Mapping, Sequence
+from collections.abc import Mapping, Sequence
 from pathlib import Path
-from typing import Annotated, Literal
 
 import numpy as np
-import tyro
 
 from lrxr import faults, plots
 from lrxr.checkpoint import Checkpointer
-from lrxr.config import ConfigError, cli, to_dict, usage_error, writable_dir
-from lrxr.data import DataError
-from lrxr.data.location import NO_DATA_MESSAGE, find_data_dir
-from lrxr.experiment_data import DATA_FIELDS, ExperimentData, RealDataConfig
-from lrxr.features import FeatureError
-from lrxr.graphs import GraphError
+from lrxr.config import ConfigError, to_dict
+from lrxr.experiment_data import ExperimentData
 from lrxr.paper.adopt import adopt_curve
 from lrxr.paper.episodes import episode_record, format_record
-from lrxr.policy import PolicyConfig, count_parameters
-from lrxr.presets import CPU_POLICY, CPU_TRAIN, CPU_WORLD
-from lrxr.synthetic import WorldConfig
+from lrxr.paper.spec import (
+    EPISODES_FILE,
+    PAIR_NAMES,
+    DataRequest,
+    PaperModel,
+    TableConfig,
+    TableSpec,
+    fast_config,
+    paper_config,
+    parse_models,
+)
+from lrxr.policy import count_parameters
 from lrxr.tables import format_table
 from lrxr.training.loop import (
-    LoopConfig,
     TrainSetup,
     Validation,
     initial_runner,
     make_train,
     validate,
 )
-from lrxr.training.updates import ILConfig, RLConfig, TrainConfig
+from lrxr.training.updates import TrainConfig
 
 __all__ = [
-    "Command",
     "DataRequest",
     "EPISODES_FILE",
+    "METRIC_NAMES",
     "PAIR_NAMES",
     "PaperModel",
+    "RESCORE_FREE",
     "TableConfig",
     "TableSpec",
     "draw",
     "fast_config",
-    "main",
     "markdown_table",
     "model_setup",
     "model_train_config",
@@ -87,193 +87,6 @@ __all__ = [
     "run_table",
     "seed_statistics",
 ]
-
-
-@dataclasses.dataclass(frozen=True)
-class TableConfig:
-    """What every model of a table shares (saved in each model's `config.json`)."""
-
-    data: Literal["synthetic", "real"] = "synthetic"
-    """The synthetic world (`world`) or the real files under `--data-dir` (`real`)."""
-    # The quickstart's world: 40 training houses, so that unseen houses can be generalised to.
-    world: WorldConfig = CPU_WORLD
-    real: RealDataConfig = RealDataConfig()
-    # The quickstart's follower; `vocab_size`, `feature_size`, `angle_size` come from the data.
-    policy: PolicyConfig = CPU_POLICY
-    # The quickstart's optimisation at a schedule that fits the 2-hour budget of Tables 3 + 4
-    # with 3 seeds on a 2-core CPU (see the README's paper-tables section).
-    train: TrainConfig = dataclasses.replace(
-        CPU_TRAIN,
-        seeds=3,
-        il=dataclasses.replace(CPU_TRAIN.il, iterations=400),
-        rl=dataclasses.replace(CPU_TRAIN.rl, iterations=200),
-    )
-    # Validation only at phase ends (the results), checkpoints every 200 updates (resume). A
-    # row reports its last validation; the "best" checkpoint is kept by val_seen SR, so that
-    # val_unseen chooses nothing (the paper's test-like split stays unseen).
-    loop: LoopConfig = LoopConfig(
-        eval_every=10**9,
-        save_every=200,
-        keep_last=1,
-        best_metric="val_seen/sr",
-        eval_batch_size=100,
-        summary=False,
-    )
-    min_word_count: int = 2
-    token_cap: int | None = None
-    """Instructions are cut to this many tokens (R2R code uses 80); None: the longest fits."""
-
-
-def paper_config() -> TableConfig:
-    """The paper's settings (He et al. 2021, section 4 and the supplement) on real data: image
-    features and GloVe-300 embeddings required, the paper-size follower (`PolicyConfig`'s
-    defaults: word 300, hidden 512, visual 1024, dropout 0.5), batch 100, learning rate 1e-4,
-    100,000 IL iterations of student forcing then 20,000 of pure REINFORCE (il_weight 0),
-    the soft focal reward's lambda = 10 and 2 critical points, and at most 10 steps per
-    sub-trajectory in re-initialization. One seed. Not named by the paper: 35 steps per
-    episode (R2R-EnvDrop's limit; en-RxR paths are longer than R2R's), word count >= 2."""
-    return TableConfig(
-        data="real",
-        real=RealDataConfig(features="image", embeddings="glove"),
-        policy=PolicyConfig(**DATA_FIELDS),
-        train=TrainConfig(
-            seeds=1,
-            batch_size=100,
-            learning_rate=1e-4,
-            max_steps=35,
-            il=ILConfig(iterations=100_000, forcing="student"),
-            rl=RLConfig(iterations=20_000, focal_weight=10.0, critical_points=2, il_weight=0.0),
-        ),
-        loop=LoopConfig(
-            eval_every=10_000,
-            save_every=1_000,
-            keep_last=2,
-            best_metric="val_seen/sr",
-            eval_batch_size=100,
-            reinit_patience=10,
-            summary=False,
-        ),
-    )
-
-
-def fast_config() -> TableConfig:
-    """A smoke run of a whole table in a few minutes: a tiny world, model and schedule."""
-    base = TableConfig()
-    schedule = dict(
-        il=ILConfig(iterations=20), rl=dataclasses.replace(base.train.rl, iterations=10)
-    )
-    return TableConfig(
-        world=WorldConfig.tiny(train_instructions=40),
-        policy=dataclasses.replace(base.policy, word_dim=16, hidden=32, visual_hidden=16),
-        train=dataclasses.replace(
-            base.train, batch_size=8, max_steps=8, chunk=10, seeds=2, **schedule
-        ),
-        loop=dataclasses.replace(base.loop, eval_batch_size=16, eval_max_episodes=16),
-        min_word_count=1,
-    )
-
-
-EPISODES_FILE = "episodes.json"  # beside result.json in each model's folder
-
-# How the tables name the training sources.
-PAIR_NAMES = {"sub": "sub", "synthesized": "syn", "complete": "co", "r2r": "R2R", "rxr": "RxR"}
-
-
-@dataclasses.dataclass(frozen=True)
-class PaperModel:
-    """One numbered row of a paper table.
-
-    Attributes:
-      number: the paper's model number (`#7`).
-      pairs: the training sources it mixes (keys of `ExperimentData.sources`), equally weighted.
-      reward: the RL reward (`lrxr.training.updates.RLConfig.reward`); None: IL only.
-      branch: the IL-only model whose IL phase this RL model continues (its `pairs` are used).
-    """
-
-    number: int
-    pairs: tuple[str, ...]
-    reward: str | None = None
-    branch: int | None = None
-
-    @property
-    def label(self) -> str:
-        return " + ".join(PAIR_NAMES.get(p, p) for p in self.pairs)
-
-
-@dataclasses.dataclass(frozen=True)
-class DataRequest:
-    """What a table's `load` is asked for.
-
-    Attributes:
-      data_dir: the real data folder (`--data-dir`); None: the synthetic world.
-      pairs: the training sources the chosen models train on (their IL branch's for RL rows);
-        only these are loaded, so a model whose files are missing is named by them.
-    """
-
-    data_dir: Path | None
-    pairs: frozenset[str]
-
-
-@dataclasses.dataclass(frozen=True)
-class TableSpec:
-    """A paper table: its models, metrics, paper numbers and how to load its data.
-
-    Attributes:
-      name: file stem (`table3`).
-      title: the Markdown heading.
-      models: the rows, in the paper's order.
-      layouts: column groups, each `(heading, metrics)`, e.g. `("Table 3", ("ndtw", ...))`;
-        one Markdown table per layout.
-      figure_metrics: the val_unseen metrics drawn in the figure.
-      paper: the paper's published numbers, `{model: {split: {metric: percent}}}`
-        (`lrxr.paper`; what is not there is printed as "n/a").
-      load: `load(config, DataRequest, log) -> ExperimentData`.
-      hypotheses: rows that are not the paper's, each with what it tests: run only when
-        `--models` names them, marked in the table, never compared with the paper's numbers.
-    """
-
-    name: str
-    title: str
-    models: tuple[PaperModel, ...]
-    layouts: tuple[tuple[str, tuple[str, ...]], ...]
-    figure_metrics: tuple[str, ...]
-    paper: Mapping[int, Mapping[str, Mapping[str, float]]]
-    load: Callable[[TableConfig, DataRequest, Callable[[str], None]], ExperimentData]
-    hypotheses: Mapping[int, str] = dataclasses.field(default_factory=dict)
-
-    @property
-    def rl_rewards(self) -> tuple[str, ...]:
-        """The RL reward terms of the table's models (a `+`-joined reward gives each of its
-        terms), in order."""
-        terms = (t for m in self.models if m.reward for t in m.reward.split("+"))
-        return tuple(dict.fromkeys(terms))
-
-    def model(self, number: int) -> PaperModel:
-        return {m.number: m for m in self.models}[number]
-
-
-def parse_models(spec: TableSpec, text: str | None) -> list[int]:
-    """The model numbers of a `--models 7,13,17` value (all the paper's when None: hypothesis
-    rows only when named), each RL model's IL branch added in front of it.
-
-    Raises:
-      ConfigError: a number that is not a model of the table (the message lists them).
-    """
-    valid = [m.number for m in spec.models]
-    if text is None or text.strip() in ("", "all"):
-        chosen = [n for n in valid if n not in spec.hypotheses]
-    else:
-        try:
-            chosen = [int(part) for part in text.split(",") if part.strip()]
-        except ValueError:
-            chosen = []
-        unknown = [n for n in chosen if n not in valid]
-        if not chosen or unknown:
-            raise ConfigError(
-                f"--models {text!r}: {spec.name} has models {','.join(map(str, valid))}"
-            )
-    needed = set(chosen) | {spec.model(n).branch for n in chosen if spec.model(n).branch}
-    return [n for n in valid if n in needed]
 
 
 # ----------------------------------------------------------------------------- one model
@@ -678,101 +491,3 @@ def _publish(source: Path, target: Path, names: Sequence[str]) -> None:
     for name in names:
         data = (source / name).read_bytes()
         faults.write_atomic(target / name, data, what=f"the copy of {source / name}")
-
-
-# ----------------------------------------------------------------------------- command line
-
-
-@dataclasses.dataclass(frozen=True)
-class Command:
-    """A table's command line: the config's flags (no prefix) and what to run."""
-
-    config: Annotated[TableConfig, tyro.conf.arg(name="")] = TableConfig()
-    data_dir: Path | None = None
-    """The real data folder of `--data real` (default `$LRXR_DATA_DIR`, else ../shared/data)."""
-    models: str | None = None
-    """Comma-separated model numbers (default: all); an RL model's IL branch is added."""
-    seeds: int | None = None
-    """Seeds trained together as one vmapped program (default: `--train.seeds`)."""
-    fast: bool = False
-    """A smoke run of the whole table: a tiny world, model and schedule (the defaults the
-    other flags start from)."""
-    paper: bool = False
-    """The paper's settings on real data (`paper_config`; the defaults the other flags start
-    from): image features, GloVe-300, the paper-size follower, 100,000 IL + 20,000 RL."""
-    out: Path | None = None
-    """The output folder (default `runs/<table>[-fast]`); an interrupted table resumes there:
-    finished models are read back, the others continue from their last checkpoint."""
-    curves: Path | None = None
-    """A folder of `experiments.curves` runs (its `--out`): a row that a curve there trained
-    with this table's config, for at least the row's schedule, adopts the curve's checkpoint at
-    the row's last step instead of training (`lrxr.paper.adopt`)."""
-    results: Path | None = None
-    """A folder (in the repository, say) that gets a copy of each finished model's
-    `result.json` and `episodes.json` as soon as they exist, and of the table's JSON, Markdown
-    and figure; the checkpoints stay in `--out`. A model finished there but not in `--out`
-    (another machine's run) is read back from it, not retrained."""
-    rescore: Path | None = None
-    """Another `--out` of this table, with its checkpoints: score its finished models on this
-    run's validation splits, training nothing (say, on a larger val_unseen:
-    `--world.unseen-houses 20 --world.val-unseen-instructions 1000`). Their config must be
-    this one apart from the world's unseen houses and val_unseen instructions and
-    `--loop.eval-batch-size` and `--loop.eval-max-episodes`."""
-
-
-def main(spec: TableSpec, argv: Sequence[str] | None, *, description: str) -> int:
-    """Parses a table's command line, runs it and prints its Markdown table."""
-    args = list(sys.argv[1:] if argv is None else argv)
-    fast, paper = "--fast" in args, "--paper" in args
-    if fast and paper:
-        usage_error("--fast and --paper are two presets; choose one")
-    default = fast_config() if fast else paper_config() if paper else TableConfig()
-    command = cli(
-        Command,
-        args,
-        default=Command(config=default),
-        description=description,
-        prog=f"python -m experiments.{spec.name}",
-    )
-    config = command.config
-    if command.seeds is not None:
-        if command.seeds < 1:
-            usage_error(f"--seeds must be at least 1, got {command.seeds}")
-        config = dataclasses.replace(
-            config, train=dataclasses.replace(config.train, seeds=command.seeds)
-        )
-    preset = "-fast" if command.fast else "-paper" if command.paper else ""
-    real = "-real" if config.data == "real" else ""
-    out = command.out or Path("runs") / f"{spec.name}{real}{preset}"
-    data_dir = None
-    if config.data == "real":
-        data_dir = command.data_dir or find_data_dir()
-        if data_dir is None:
-            usage_error(f"--data-dir: {NO_DATA_MESSAGE}")
-    # A table resumes by running again in the same folder: finished models are read back.
-    resume = faults.resume_command(f"python -m experiments.{spec.name}", args, out, flag=None)
-    try:
-        numbers = parse_models(spec, command.models)
-        writable_dir(out)
-        if command.results is not None:
-            writable_dir(command.results)
-        with faults.exit_on_fault(resume=resume):
-            say = functools.partial(print, flush=True)
-            summary = run_table(
-                spec,
-                config,
-                numbers,
-                out,
-                data_dir=data_dir,
-                log=say,
-                resume_command=resume,
-                curves=command.curves,
-                results=command.results,
-                rescore=command.rescore,
-            )
-    except (ConfigError, DataError, FeatureError, GraphError) as err:
-        usage_error(str(err))
-    print()
-    print((out / f"{spec.name}.md").read_text())
-    print(f"wall time {summary['wall_time_s']:.0f}s; outputs in {out}/")
-    return 0
