@@ -155,9 +155,11 @@ def _write_episodes(model: PaperModel, config: TrainConfig, validation: Validati
     faults.write_atomic(path, format_record(record), what=f"model #{model.number}'s episodes")
 
 
-def seed_statistics(values: Mapping[str, float], splits, metrics, seeds: int) -> dict:
-    """Per split and metric: the per-seed values, their mean and (population) std, from a
-    validation record of a `seeds`-seed run (`lrxr.training.loop.seed_mean` keys)."""
+def seed_statistics(values: Mapping[str, float], splits, seeds: int) -> dict:
+    """Per split and metric (every `"split/metric"` of `values`): the per-seed values, their
+    mean and (population) std, from a validation record of a `seeds`-seed run
+    (`lrxr.training.loop.seed_mean` keys)."""
+    metrics = sorted({k.split("/")[1] for k in values if k.count("/") == 1})
     out: dict[str, dict] = {}
     for split in splits:
         per_seed, mean, std = {}, {}, {}
@@ -175,6 +177,24 @@ def seed_statistics(values: Mapping[str, float], splits, metrics, seeds: int) ->
     return out
 
 
+def _run_config(model: PaperModel, spec: TableSpec, config: TableConfig, train) -> dict:
+    """What a model's `result.json` and checkpoints record as its config."""
+    run_config = {"table": spec.name, "model": dataclasses.asdict(model), **to_dict(config)}
+    run_config["train"] = to_dict(train)
+    return run_config
+
+
+def _read_back(model: PaperModel, result_path: Path, run_config: Mapping, log) -> dict:
+    """A finished model's `result.json`, refused when written with another config."""
+    saved = json.loads(result_path.read_text())
+    if saved.get("config") != json.loads(json.dumps(run_config)):
+        raise ConfigError(
+            f"{result_path} was written with another config; use another folder or remove it"
+        )
+    log(f"model #{model.number}: read back from {result_path}")
+    return saved
+
+
 def _train_model(
     model,
     spec,
@@ -188,8 +208,7 @@ def _train_model(
 ) -> dict:
     train_config = model_train_config(model, spec, config.train)
     model_dir = out / f"model{model.number}"
-    run_config = {"table": spec.name, "model": dataclasses.asdict(model), **to_dict(config)}
-    run_config["train"] = to_dict(train_config)
+    run_config = _run_config(model, spec, config, train_config)
     result_path, episodes_path = model_dir / "result.json", model_dir / EPISODES_FILE
     published = None if results is None else results / f"model{model.number}"
     if (
@@ -200,12 +219,7 @@ def _train_model(
         result_path, episodes_path = published / "result.json", published / EPISODES_FILE
     saved = None
     if result_path.exists():
-        saved = json.loads(result_path.read_text())
-        if saved.get("config") != json.loads(json.dumps(run_config)):
-            raise ConfigError(
-                f"{result_path} was written with another config; use another folder or remove it"
-            )
-        log(f"model #{model.number}: read back from {result_path}")
+        saved = _read_back(model, result_path, run_config, log)
         if episodes_path.exists():
             return saved
     setup = model_setup(model, spec, data)
@@ -246,7 +260,6 @@ def _train_model(
         )
     # An adopted checkpoint has no validation logged in this folder: its values are these.
     last = result.history[-1] if result.history else {"step": step, **validation.values()}
-    metrics = sorted({k.split("/")[1] for k in last if k.count("/") == 1})
     summary = {
         "model": model.number,
         "label": model.label,
@@ -255,7 +268,7 @@ def _train_model(
         "branch": model.branch,
         "seeds": [train_config.seed + s for s in range(train_config.seeds)],
         "step": last["step"],
-        "splits": seed_statistics(last, data.validation, metrics, train_config.seeds),
+        "splits": seed_statistics(last, data.validation, train_config.seeds),
         "train_seconds": result.seconds,
         "adopted_from": None if adopted is None else str(adopted),
         "config": run_config,
@@ -293,18 +306,11 @@ def _rescore_model(model, spec, config, data, out: Path, source: Path, log) -> d
     this config's validation splits and writes its `result.json` and `episodes.json` into
     `out/model<N>`, training nothing; read back when both exist."""
     train_config = model_train_config(model, spec, config.train)
-    run_config = {"table": spec.name, "model": dataclasses.asdict(model), **to_dict(config)}
-    run_config["train"] = to_dict(train_config)
+    run_config = _run_config(model, spec, config, train_config)
     model_dir, source_dir = out / f"model{model.number}", source / f"model{model.number}"
     result_path, episodes_path = model_dir / "result.json", model_dir / EPISODES_FILE
     if result_path.exists() and episodes_path.exists():
-        saved = json.loads(result_path.read_text())
-        if saved.get("config") != json.loads(json.dumps(run_config)):
-            raise ConfigError(
-                f"{result_path} was written with another config; use another folder or remove it"
-            )
-        log(f"model #{model.number}: read back from {result_path}")
-        return saved
+        return _read_back(model, result_path, run_config, log)
     source_result = source_dir / "result.json"
     if not source_result.exists() or not (source_dir / "checkpoints").is_dir():
         raise ConfigError(
@@ -326,12 +332,10 @@ def _rescore_model(model, spec, config, data, out: Path, source: Path, log) -> d
     validation = _last_checkpoint(
         trainer, train_config, setup, config.loop, source_dir, found["step"]
     )
-    values = {"step": validation.step, **validation.values()}
-    metrics = sorted({k.split("/")[1] for k in values if k.count("/") == 1})
     summary = {
         **{k: found[k] for k in ("model", "label", "pairs", "reward", "branch", "seeds")},
         "step": validation.step,
-        "splits": seed_statistics(values, data.validation, metrics, train_config.seeds),
+        "splits": seed_statistics(validation.values(), data.validation, train_config.seeds),
         "train_seconds": found["train_seconds"],
         "adopted_from": found.get("adopted_from"),
         "rescored_from": str(source_dir),
