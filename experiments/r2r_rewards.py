@@ -13,7 +13,8 @@ is SR, `fidelity` is nDTW + SR), `--seeds` RL runs branch from that checkpoint
 `--rl-iterations` updates as one vmapped program. Every reward's run sums all the rewards'
 terms weighted one-hot (`TrainSetup.reward_weights`), so they share one compiled RL program.
 Each seed, and the IL start, is scored on the whole R2R val_seen / val_unseen by the loop's
-validation at its phase end (`lrxr.training.loop.validate`: the evaluator of `experiments.r2r`).
+validation at its phase end (`lrxr.training.validation.validate`: the evaluator of
+`experiments.r2r`).
 
 Writes `rewards.json` (per reward and split: every metric per seed, mean and population std
 over seeds; the IL start's row; wall times and RL updates/s) and `rewards.md` to `--results`

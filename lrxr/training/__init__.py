@@ -4,19 +4,14 @@
   (one jitted `lax.scan` of updates).
 - `lrxr.training.loop`: `make_train(config, setup, out_dir)`, the host loop (validation,
   checkpoints, logs, exact resume).
+- `lrxr.training.validation`: `validate` / `evaluate_split`, the scoring of the validation
+  splits at a step (what the loop runs, and what scores a restored checkpoint identically).
 - `lrxr.training.branching`: `branch_seeds` / `rekey`, several seeds branched from one runner
   (an IL checkpoint) with their own keys.
 """
 
 from lrxr.training.branching import branch_keys, branch_seeds, rekey
-from lrxr.training.loop import (
-    LoopConfig,
-    Trainer,
-    TrainResult,
-    TrainSetup,
-    evaluate_split,
-    make_train,
-)
+from lrxr.training.loop import LoopConfig, Trainer, TrainResult, TrainSetup, make_train
 from lrxr.training.updates import (
     ILConfig,
     RLConfig,
@@ -26,6 +21,7 @@ from lrxr.training.updates import (
     init_runner,
     run_chunk,
 )
+from lrxr.training.validation import Validation, evaluate_split, validate
 
 __all__ = [
     "ILConfig",
@@ -37,6 +33,7 @@ __all__ = [
     "TrainResult",
     "TrainSetup",
     "Trainer",
+    "Validation",
     "branch_keys",
     "branch_seeds",
     "evaluate_split",
@@ -44,4 +41,5 @@ __all__ = [
     "make_train",
     "rekey",
     "run_chunk",
+    "validate",
 ]
