@@ -37,15 +37,16 @@ from typing import Literal
 import jax
 import tyro
 
-from lrxr import evaluation, faults
-from lrxr.checkpoint import Checkpointer, read_config
+from lrxr import faults
+from lrxr.checkpoint import read_config
 from lrxr.config import ConfigError
 from lrxr.data import DataError, PaddingBudget, Vocab, build_vocab, make_batch
 from lrxr.data.location import NO_DATA_MESSAGE, find_data_dir
-from lrxr.experiment_data import RealDataConfig, RealFiles, data_policy, open_real
-from lrxr.policy import PolicyConfig, count_parameters, init_policy, make_policy
+from lrxr.experiment_data import RealDataConfig, RealFiles, open_real
+from lrxr.policy import count_parameters
 from lrxr.speaker import SpeakerConfig, action_features, path_batch
 from lrxr.speaker.augment import label_paths, sample_paths, write_r2r
+from lrxr.speaker.follower_check import follower_check
 from lrxr.speaker.quality import corpus_bleu, group_by_path, speak
 from lrxr.speaker.training import (
     SpeakerTrainConfig,
@@ -55,8 +56,6 @@ from lrxr.speaker.training import (
     train_speaker,
 )
 from lrxr.tables import format_table
-from lrxr.training.loop import initial_runner
-from lrxr.training.updates import ILConfig, RLConfig, TrainConfig
 
 __all__ = ["SpeakerExperiment", "augment", "fast_config", "main", "run"]
 
@@ -173,86 +172,6 @@ def speaker_instructions(
     return speak(key, graphdef, params, features, mask, vocab, mode=mode, max_len=max_len)
 
 
-def follower_check(follower_dir: Path, real, episodes, hypotheses, config, log) -> dict:
-    """SR, SPL and nDTW of a trained follower (a run folder of `experiments.r2r` or of a paper
-    table on real R2R: `checkpoints/` with its `config.json`) on the human val instructions and
-    on the speaker's, one per path (`hypotheses[split][path_id]`).
-
-    The follower's vocabulary is rebuilt as it was (all of R2R train, its `min_word_count`) and
-    its geometric features must be the speaker's (`max_range`, `line_of_sight`)."""
-    saved = read_config(follower_dir / "checkpoints")
-    if saved is None or "policy" not in saved or "train" not in saved:
-        raise ConfigError(f"--follower {follower_dir}: no follower checkpoints/config.json")
-    features = saved.get("real", saved)  # the tables keep them under "real"
-    for name in ("max_range", "line_of_sight"):
-        if name in features and features[name] != getattr(config, name):
-            raise ConfigError(
-                f"--follower {follower_dir}: trained with {name}={features[name]}, the speaker's "
-                f"features use {getattr(config, name)} (set --{name.replace('_', '-')})"
-            )
-    train_values = dict(saved["train"])
-    train = TrainConfig(
-        **{
-            **train_values,
-            "il": ILConfig(**train_values["il"]),
-            "rl": RLConfig(**train_values["rl"]),
-        }
-    )
-    instructions = [e.instruction for e in real.episodes["r2r", "train"]]
-    vocab = build_vocab(instructions, min_count=saved.get("min_word_count", 5))
-    # The saved policy leaves the data's sizes unset; a wrong vocabulary or feature size then
-    # shows as a template mismatch on restore.
-    policy_config = data_policy(
-        PolicyConfig(**saved["policy"]),
-        vocab_size=len(vocab),
-        feature_size=real.features.feature_size,
-        angle_repeat=train.angle_repeat,
-    )
-    graphdef, params = init_policy(jax.random.key(0), policy_config)
-    template = initial_runner(train, params)
-    best_metric = saved.get("loop", {}).get("best_metric")
-    with Checkpointer(follower_dir / "checkpoints", best_metric=best_metric) as checkpointer:
-        restored = (checkpointer.restore_best(template) if best_metric else None) or (
-            checkpointer.restore_latest(template)
-        )
-    if restored is None:
-        raise ConfigError(f"--follower {follower_dir}: no checkpoint to restore")
-    log(f"follower: step {restored.step} of {follower_dir}")
-    policy = make_policy(graphdef, train=False)
-    results = {}
-    for split in VAL_SPLITS:
-        human = episodes[split]
-        paths, _ = group_by_path(human)
-        spoken = [
-            dataclasses.replace(
-                p, instruction=hypotheses[split][p.path_id], instruction_id=f"{p.path_id}_speaker"
-            )
-            for p in paths
-        ]
-        budget = PaddingBudget.from_episodes(
-            human + spoken, vocab, token_cap=saved.get("token_cap", 80)
-        )
-        for name, group in (("human", human), ("speaker", spoken)):
-            result = evaluation.evaluate(
-                jax.random.key(100),
-                policy,
-                restored.state.params,
-                real.graphs,
-                real.features,
-                group,
-                vocab,
-                budget,
-                max_steps=train.max_steps,
-                batch_size=256,
-                threshold=train.threshold,
-                teacher=train.teacher,
-                angle_repeat=train.angle_repeat,
-            )
-            values = {k: result.metrics[k] for k in ("sr", "spl", "ndtw")}
-            results.setdefault(split, {})[name] = {**values, "instructions": len(group)}
-    return {"run": str(follower_dir), "step": restored.step, "splits": results}
-
-
 def run(
     config: SpeakerExperiment,
     data: Path,
@@ -333,7 +252,9 @@ def run(
     }
     if follower is not None:
         hypotheses = {s: q["hypotheses"] for s, q in quality.items()}
-        results["follower"] = follower_check(follower, real, episodes, hypotheses, config, say)
+        results["follower"] = follower_check(
+            follower, real, episodes, hypotheses, config.max_range, config.line_of_sight, say
+        )
     results["wall_seconds"] = time.perf_counter() - started
     say("done")
     return results

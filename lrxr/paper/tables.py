@@ -126,7 +126,8 @@ def model_setup(model: PaperModel, spec: TableSpec, data: ExperimentData) -> Tra
 def _branch_start(trainer, config: TrainConfig, branch_dir: Path):
     """The runner at the IL-phase end of the branch model (its latest checkpoint)."""
     template = initial_runner(config, trainer.initial_params)  # its structure only
-    restored = Checkpointer(branch_dir / "checkpoints").restore_latest(template)
+    with Checkpointer(branch_dir / "checkpoints") as checkpointer:
+        restored = checkpointer.restore_latest(template)
     if restored is None or restored.step != config.il.iterations:
         found = None if restored is None else restored.step
         raise ConfigError(

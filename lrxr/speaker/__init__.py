@@ -15,7 +15,8 @@ back-translation of R2R-EnvDrop, Tan et al., NAACL 2019), in Flax NNX.
 * Decoding (`decode`): greedy or sampled, one jitted `lax.scan` over token positions for a
   whole batch, each row stopping at its `<eos>`.
 * Quality (`lrxr.speaker.quality`): corpus BLEU-4 (sacrebleu) against every reference of a
-  path, and the perplexity of the references.
+  path, and the perplexity of the references; `lrxr.speaker.follower_check`: a trained
+  follower's SR on the speaker's instructions beside its SR on the human ones.
 * Augmentation (`lrxr.speaker.augment`): shortest paths of 4-6 edges sampled in the training
   scans, deduplicated against R2R train, labelled by sampled decoding, written as an R2R file.
 

@@ -1,5 +1,6 @@
 """`python -m experiments.speaker --fast` then `augment` on the real data: the results files,
-BLEU and perplexity on both val splits, and an augmented R2R file the loader reads back."""
+BLEU and perplexity on both val splits, the follower's check, and an augmented R2R file the
+loader reads back."""
 
 from __future__ import annotations
 
@@ -7,11 +8,35 @@ import hashlib
 import json
 import math
 
+import jax
 import pytest
 
-from experiments import speaker
-from lrxr.data import load_r2r
+from experiments import r2r, speaker
+from lrxr.checkpoint import Checkpointer
+from lrxr.config import ConfigError
+from lrxr.data import build_vocab, load_r2r
+from lrxr.experiment_data import data_policy
 from lrxr.graphs import load_graphs
+from lrxr.policy import init_policy
+from lrxr.speaker.follower_check import follower_check
+from lrxr.training.loop import initial_runner
+
+
+def _follower_run(folder, real):
+    """An untrained follower's run folder as `experiments.r2r` writes it: one checkpoint, with
+    the run's config beside it (the policy's data-decided sizes left unset)."""
+    config = r2r.fast_config()
+    vocab = build_vocab([e.instruction for e in real.episodes["r2r", "train"]], min_count=5)
+    policy = data_policy(
+        config.policy,
+        vocab_size=len(vocab),
+        feature_size=real.features.feature_size,
+        angle_repeat=config.train.angle_repeat,
+    )
+    _, params = init_policy(jax.random.key(3), policy)
+    with Checkpointer(folder / "checkpoints", config=config) as checkpointer:
+        checkpointer.save(0, initial_runner(config.train, params))
+    return folder
 
 
 @pytest.mark.slow
@@ -19,13 +44,27 @@ def test_fast_run_then_augment(data_dir, tmp_path, capsys):
     run = tmp_path / "run"
     # Instructions cut at 16 tokens and 4 updates: the smoke test's compile is what it costs.
     fast = ["--fast", "--out", str(run), "--data", str(data_dir)]
-    assert speaker.main([*fast, "--token-cap", "16", "--train.iterations", "4"]) == 0
+    real, *_ = speaker.load_data(data_dir, speaker.fast_config(), ("train",), print)
+    follower = _follower_run(tmp_path / "follower", real)
+    check = ["--follower", str(follower)]
+    assert speaker.main([*fast, "--token-cap", "16", "--train.iterations", "4", *check]) == 0
     results = json.loads((run / "speaker.json").read_text())
     for split in ("val_seen", "val_unseen"):
         quality = results["speaker"][split]
         assert quality["paths"] == 20 and quality["instructions"] == 60
         assert 0.0 <= quality["bleu4"] <= 100.0 and math.isfinite(quality["perplexity"])
-    assert "BLEU-4" in (run / "speaker.md").read_text()
+    markdown = (run / "speaker.md").read_text()
+    assert "BLEU-4" in markdown and f"## The follower ({follower}, step 0)" in markdown
+    # The follower's check: its scores on the 3 human instructions of each path and on the
+    # speaker's one.
+    assert results["follower"]["step"] == 0
+    for split in ("val_seen", "val_unseen"):
+        scored = results["follower"]["splits"][split]
+        assert scored["human"]["instructions"] == 60 and scored["speaker"]["instructions"] == 20
+        assert all(0.0 <= scored[kind]["sr"] <= 1.0 for kind in ("human", "speaker"))
+    # A follower that saw other geometric features is refused by name, before anything runs.
+    with pytest.raises(ConfigError, match="max_range=10.0, the speaker's features use 5.0"):
+        follower_check(follower, real, {}, {}, max_range=5.0, line_of_sight=True)
     assert (run / "vocab.txt").is_file() and (run / "checkpoints" / "config.json").is_file()
 
     file = tmp_path / "R2R_augmented.json"
