@@ -39,7 +39,7 @@ import tyro
 
 from lrxr import faults
 from lrxr.checkpoint import read_config
-from lrxr.config import ConfigError
+from lrxr.config import ConfigError, from_dict
 from lrxr.data import DataError, PaddingBudget, Vocab, build_vocab, make_batch
 from lrxr.data.location import NO_DATA_MESSAGE, find_data_dir
 from lrxr.experiment_data import RealDataConfig, RealFiles, open_real
@@ -86,16 +86,6 @@ def fast_config() -> SpeakerExperiment:
         train=SpeakerTrainConfig(batch_size=16, iterations=20, chunk=10, eval_every=1000),
         max_train_episodes=640,
         max_eval_paths=20,
-    )
-
-
-def experiment_from_dict(values: dict) -> SpeakerExperiment:
-    """A `SpeakerExperiment` from its `dataclasses.asdict` (a run's `config.json`)."""
-    values = dict(values)
-    return SpeakerExperiment(
-        speaker=SpeakerConfig(**values.pop("speaker")),
-        train=SpeakerTrainConfig(**values.pop("train")),
-        **values,
     )
 
 
@@ -305,7 +295,7 @@ def augment(args: argparse.Namespace, data: Path, log=print) -> str:
     saved = read_config(args.speaker / "checkpoints")
     if saved is None:
         raise ConfigError(f"--speaker {args.speaker}: no checkpoints/config.json")
-    config = experiment_from_dict(saved)
+    config = from_dict(SpeakerExperiment, saved)
     splits = ("train", "val_seen", "val_unseen", "test")
     # All of R2R train (the scans and the exclusions), however much of it trained the speaker;
     # the speaker's own vocabulary.

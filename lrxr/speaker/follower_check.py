@@ -17,13 +17,13 @@ import jax
 
 from lrxr import evaluation
 from lrxr.checkpoint import Checkpointer, read_config
-from lrxr.config import ConfigError
+from lrxr.config import ConfigError, from_dict
 from lrxr.data import PaddingBudget, build_vocab
 from lrxr.experiment_data import data_policy
 from lrxr.policy import PolicyConfig, init_policy, make_policy
 from lrxr.speaker.quality import group_by_path
 from lrxr.training.loop import initial_runner
-from lrxr.training.updates import ILConfig, RLConfig, TrainConfig
+from lrxr.training.updates import TrainConfig
 
 __all__ = ["follower_check"]
 
@@ -48,20 +48,13 @@ def follower_check(
                 f"--follower {follower_dir}: trained with {name}={features[name]}, the speaker's "
                 f"features use {used} (set --{name.replace('_', '-')})"
             )
-    train_values = dict(saved["train"])
-    train = TrainConfig(
-        **{
-            **train_values,
-            "il": ILConfig(**train_values["il"]),
-            "rl": RLConfig(**train_values["rl"]),
-        }
-    )
+    train = from_dict(TrainConfig, saved["train"], key="train.")
     instructions = [e.instruction for e in real.episodes["r2r", "train"]]
     vocab = build_vocab(instructions, min_count=saved.get("min_word_count", 5))
     # The saved policy leaves the data's sizes unset; a wrong vocabulary or feature size then
     # shows as a template mismatch on restore.
     policy_config = data_policy(
-        PolicyConfig(**saved["policy"]),
+        from_dict(PolicyConfig, saved["policy"], key="policy."),
         vocab_size=len(vocab),
         feature_size=real.features.feature_size,
         angle_repeat=train.angle_repeat,
