@@ -61,7 +61,7 @@ def episode_record(model: int, seeds: Sequence[int], step: int, splits: Mapping)
       model: the paper's model number.
       seeds: the training seeds, in the order of the results.
       step: the iterations done at the validation.
-      splits: per split, `lrxr.training.loop.evaluate_split`'s `(values, standard, reinit)`;
+      splits: per split, `lrxr.training.validation.evaluate_split`'s `(values, standard, reinit)`;
         `standard` / `reinit` are `EvalResult`s, or lists of one per seed (reinit may be None).
     """
     out = {}

@@ -159,7 +159,7 @@ def _write_episodes(model: PaperModel, config: TrainConfig, validation: Validati
 def seed_statistics(values: Mapping[str, float], splits, seeds: int) -> dict:
     """Per split and metric (every `"split/metric"` of `values`): the per-seed values, their
     mean and (population) std, from a validation record of a `seeds`-seed run
-    (`lrxr.training.loop.seed_mean` keys)."""
+    (`lrxr.training.validation.seed_mean` keys)."""
     metrics = sorted({k.split("/")[1] for k in values if k.count("/") == 1})
     out: dict[str, dict] = {}
     for split in splits:
