@@ -1,7 +1,8 @@
 """The claims of the paper's section 6.2 as data, and their verdicts on our table runs.
 
     python -m experiments.claims --table2 experiments/results/table2 \\
-        --table3 experiments/results/table3 --out DIR [--draws 4000] [--seed 0]
+        --table3 experiments/results/table3 [--table3-sub4 DIR] --out DIR [--draws 4000] \\
+        [--seed 0]
 
 Each `Claim` is a set of comparisons "model a beats model b on a val_unseen metric" (or, for
 Table 2's #4, "a is no better than b") with the paper's difference for each, computed from its
@@ -204,8 +205,9 @@ def render(result: Mapping, command: str) -> str:
         lines += [
             "## Hypotheses (not the paper's claims)",
             "",
-            "Each tests, on a hypothesis row of the tables (not one of the paper's), why a claim "
-            "above does not hold here; the same statistics, no paper numbers.",
+            "Each tests, on a hypothesis row of the tables (not one of the paper's) or on the "
+            "paper's rows rerun on another world, why a claim above does not hold here; the "
+            "same statistics, no paper numbers.",
             "",
         ]
         for claim in hypotheses:
@@ -227,6 +229,10 @@ class Args:
     are "not run"."""
     table3: Path | None = None
     """Tables 3 and 4's run folder (`python -m experiments.table3 --out`)."""
+    table3_sub4: Path | None = None
+    """Tables 3 and 4's hypothesis run on a world with about 4 sub-instructions per
+    instruction (`--world.sub-paths 4 5 --world.rooms-on-path 3 5`), for the hypothesis
+    `synthesized-pairs-with-four-sub-instructions` (its #8 and #9)."""
     draws: int = 4000
     """Bootstrap draws per comparison."""
     seed: int = 0
@@ -238,10 +244,10 @@ def main(argv: Sequence[str] | None = None) -> int:
     args = cli(Args, args_list, description=__doc__, prog="python -m experiments.claims")
     if args.draws < 100:
         usage_error(f"--draws must be at least 100, got {args.draws}")
-    folders = {"table2": args.table2, "table3": args.table3}
+    folders = {"table2": args.table2, "table3": args.table3, "table3_sub4": args.table3_sub4}
     for table, folder in folders.items():
         if folder is not None and not folder.is_dir():
-            usage_error(f"--{table} {folder}: no such folder")
+            usage_error(f"--{table.replace('_', '-')} {folder}: no such folder")
     try:
         writable_dir(args.out)
         result = compute(folders, draws=args.draws, seed=args.seed)

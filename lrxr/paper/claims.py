@@ -42,7 +42,9 @@ SPLIT = "val_unseen"
 LOWER_IS_BETTER = frozenset({"ln", "ln_rate"})
 COUNTS = frozenset({"ln"})  # differences in counts; the other metrics in percentage points
 NO_BETTER_MARGIN = 2.0  # percentage points
-TableName = Literal["table2", "table3"]
+# "table3_sub4": Tables 3 + 4 rerun on a world with about 4 sub-instructions per instruction (a
+# hypothesis run: `experiments/results/table3_il3000_rl1500_sub4/COMMAND.md`).
+TableName = Literal["table2", "table3", "table3_sub4"]
 
 
 @dataclasses.dataclass(frozen=True)
@@ -155,6 +157,14 @@ HYPOTHESES: tuple[Claim, ...] = (
         "goal term adds that",
         _beats(19, (18,), ("ln", "sr")),
     ),
+    Claim(
+        "synthesized-pairs-with-four-sub-instructions",
+        "table3_sub4",
+        "on a world whose instructions have about 4 sub-instructions (Landmark-RxR's count; the "
+        "default world has 2.8, and an instruction of 2 gives no synthesized pair), #8 (syn) "
+        "beats #9 (co) on every val_unseen metric, as the paper's synthesized-pairs claim says",
+        _beats(8, (9,), EVERY_METRIC),
+    ),
 )
 
 # The differences the text of section 6.2 states (a - b), where it states one.
@@ -220,7 +230,7 @@ class _Runs:
     def missing(self, table: TableName, models: Sequence[int]) -> list[str]:
         """What is missing for `models`: the files, or the table folder."""
         if self.folders.get(table) is None:
-            return [f"no --{table} folder given"]
+            return [f"no --{table.replace('_', '-')} folder given"]
         return [str(self.path(table, m)) for m in models if self.get(table, m) is None]
 
     def get(self, table: TableName, model: int) -> ModelEpisodes | None:

@@ -135,12 +135,34 @@ def test_a_hypothesis_row_is_judged_like_a_claim_without_paper_numbers(tmp_path)
     for swap, verdict in (({18: 17, 19: 18}, "holds"), ({19: 17}, "reversed")):
         folder = _folder(tmp_path / verdict, "table3", [18, 19], swap=swap)
         result = claims.compute({"table3": folder}, draws=200)
-        (hypothesis,) = result["hypotheses"]
+        hypothesis, more_subs = result["hypotheses"]
         assert hypothesis["name"] == "goal-term-for-hard-focal"
+        assert more_subs["verdict"] == "not run"
+        assert more_subs["missing"] == ["no --table3-sub4 folder given"]
         assert hypothesis["verdict"] == verdict
         assert all(c["paper"] is None for c in hypothesis["comparisons"])
         markdown = claims.render(result, "cmd")
         assert _row(markdown, "#19 - #18", "LN")[1:3] == ["", ""]  # no paper, no text
+
+
+def test_the_four_sub_instruction_world_is_its_own_folder(tmp_path):
+    # Its #8 and #9 score as the paper's (#8 beats #9 on every metric), or swapped; the
+    # default world's folder never stands in for it.
+    for swap, verdict in (({}, "holds"), ({8: 9, 9: 8}, "reversed")):
+        folder = _folder(tmp_path / verdict, "table3", [8, 9], swap=swap)
+        result = claims.compute({"table3": tmp_path / "absent", "table3_sub4": folder}, draws=200)
+        more_subs = {c["name"]: c for c in result["hypotheses"]}[
+            "synthesized-pairs-with-four-sub-instructions"
+        ]
+        assert more_subs["verdict"] == verdict
+        metrics = [c["metric"] for c in more_subs["comparisons"]]
+        assert metrics == list(claims.EVERY_METRIC)
+        assert _by_name(result)["synthesized-pairs"]["verdict"] == "not run"
+    out = tmp_path / "out"
+    assert claims.main(["--table3-sub4", str(folder), "--out", str(out), "--draws", "200"]) == 0
+    markdown = (out / "CLAIMS.md").read_text()
+    assert "synthesized-pairs-with-four-sub-instructions" in markdown
+    assert _row(markdown, "#8 - #9", "SR")[-1] == "reversed"
 
 
 def test_a_swapped_pair_of_models_reverses_what_it_should(tmp_path):
