@@ -61,7 +61,7 @@ class QuickstartConfig:
     """The follower: the paper's architecture at CPU-sized widths. `vocab_size`, `feature_size`
     and `angle_size` are filled from the data (vocabulary, features, `train.angle_repeat`)."""
     train: TrainConfig = CPU_TRAIN
-    loop: LoopConfig = LoopConfig(eval_every=500, best_metric="val_unseen/sr", eval_batch_size=100)
+    loop: LoopConfig = LoopConfig(eval_every=500, best_metric="val_seen/sr", eval_batch_size=100)
     weights: tuple[float, float, float] = (1.0, 1.0, 1.0)  # sub, synthesized, complete
     min_word_count: int = 2
     shuffle_instructions: bool = False

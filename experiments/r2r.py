@@ -109,7 +109,7 @@ class R2RConfig:
     loop: LoopConfig = LoopConfig(
         eval_every=1000,
         save_every=200,
-        best_metric="val_unseen/sr",
+        best_metric="val_seen/sr",
         eval_batch_size=256,
         eval_max_episodes=500,
     )

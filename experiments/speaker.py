@@ -21,7 +21,7 @@ beside its SR on the human ones.
 `augment` samples `--count` shortest paths of 4-6 edges in the R2R training scans (never a
 val_unseen or test scan), deduplicated against R2R train and val_seen
 (`lrxr.speaker.augment`), labels each with `--instructions-per-path` instructions sampled from
-the speaker of `--speaker RUN_DIR` (its best checkpoint by val_unseen perplexity), writes them
+the speaker of `--speaker RUN_DIR` (its best checkpoint by val_seen perplexity), writes them
 as an R2R file that `lrxr.data.load_r2r` reads, and prints its SHA-256.
 """
 

@@ -6,7 +6,8 @@ computed once by `lrxr.speaker.paths`, and the instructions' tokens); every upda
 its batch there with the runner's key, so the key is the data-order state and a resumed run
 replays exactly. The host loop (`train_speaker`) runs between chunks: it logs the chunk's mean
 loss to `metrics.jsonl`, measures the validation perplexity every `eval_every` updates, and
-saves orbax checkpoints (`lrxr.checkpoint.Checkpointer`, the best by val_unseen perplexity).
+saves orbax checkpoints (`lrxr.checkpoint.Checkpointer`, the best by val_seen perplexity:
+val_unseen chooses nothing).
 SIGTERM / SIGINT stop it at the next chunk boundary after a checkpoint (`lrxr.faults`).
 """
 
@@ -237,7 +238,7 @@ def train_speaker(
     *,
     resume: bool = False,
     run_config: Any = None,
-    best_metric: str | None = "val_unseen/perplexity",
+    best_metric: str | None = "val_seen/perplexity",
     resume_command: str | None = None,
     log: Callable[[str], None] = print,
 ) -> SpeakerTrainResult:
@@ -364,7 +365,7 @@ def restore_speaker(
     config: SpeakerTrainConfig,
     *,
     best: bool = True,
-    best_metric: str = "val_unseen/perplexity",
+    best_metric: str = "val_seen/perplexity",
 ):
     """The speaker saved in a `checkpoints` folder of `train_speaker`: `(graphdef, params,
     step)`, the best checkpoint by its validation metric (`best=False`: the latest).

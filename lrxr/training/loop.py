@@ -87,7 +87,7 @@ class LoopConfig:
     eval_every: int = 2000
     save_every: int = 1000  # also saved at every validation (and so at each phase end)
     keep_last: int = 3
-    best_metric: str = "val_unseen/sr"
+    best_metric: str = "val_seen/sr"  # val_unseen never chooses a checkpoint
     best_mode: str = "max"
     eval_batch_size: int = 64
     eval_max_episodes: int | None = None  # validate on a prefix of each split (faster)
