@@ -61,11 +61,13 @@ from lrxr.paper.claims import (
     NO_BETTER_MARGIN,
     ORDERINGS,
     SPLIT,
+    TABLES,
     Claim,
     Comparison,
     compute,
     paper_difference,
     paper_value,
+    table_flag,
 )
 from lrxr.paper.tables import METRIC_NAMES
 from lrxr.tables import format_table
@@ -244,10 +246,10 @@ def main(argv: Sequence[str] | None = None) -> int:
     args = cli(Args, args_list, description=__doc__, prog="python -m experiments.claims")
     if args.draws < 100:
         usage_error(f"--draws must be at least 100, got {args.draws}")
-    folders = {"table2": args.table2, "table3": args.table3, "table3_sub4": args.table3_sub4}
+    folders = {table: getattr(args, table) for table in TABLES}
     for table, folder in folders.items():
         if folder is not None and not folder.is_dir():
-            usage_error(f"--{table.replace('_', '-')} {folder}: no such folder")
+            usage_error(f"{table_flag(table)} {folder}: no such folder")
     try:
         writable_dir(args.out)
         result = compute(folders, draws=args.draws, seed=args.seed)

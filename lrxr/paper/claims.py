@@ -14,7 +14,7 @@ from __future__ import annotations
 import dataclasses
 from collections.abc import Mapping, Sequence
 from pathlib import Path
-from typing import Literal
+from typing import Literal, get_args
 
 from lrxr import stats
 from lrxr.config import ConfigError
@@ -31,11 +31,13 @@ __all__ = [
     "NO_BETTER_MARGIN",
     "ORDERINGS",
     "SPLIT",
+    "TABLES",
     "Claim",
     "Comparison",
     "compute",
     "paper_difference",
     "paper_value",
+    "table_flag",
 ]
 
 SPLIT = "val_unseen"
@@ -45,6 +47,12 @@ NO_BETTER_MARGIN = 2.0  # percentage points
 # "table3_sub4": Tables 3 + 4 rerun on a world with about 4 sub-instructions per instruction (a
 # hypothesis run: `experiments/results/table3_il3000_rl1500_sub4/COMMAND.md`).
 TableName = Literal["table2", "table3", "table3_sub4"]
+TABLES: tuple[TableName, ...] = get_args(TableName)
+
+
+def table_flag(table: TableName) -> str:
+    """The command-line flag that names a table's results folder (`--table3-sub4`)."""
+    return "--" + table.replace("_", "-")
 
 
 @dataclasses.dataclass(frozen=True)
@@ -230,7 +238,7 @@ class _Runs:
     def missing(self, table: TableName, models: Sequence[int]) -> list[str]:
         """What is missing for `models`: the files, or the table folder."""
         if self.folders.get(table) is None:
-            return [f"no --{table.replace('_', '-')} folder given"]
+            return [f"no {table_flag(table)} folder given"]
         return [str(self.path(table, m)) for m in models if self.get(table, m) is None]
 
     def get(self, table: TableName, model: int) -> ModelEpisodes | None:
