@@ -1,17 +1,20 @@
-"""The quickstart-size IL and RL update of this checkout against another one, timed alternately.
+"""The IL and RL update of this checkout against another one, timed alternately.
 
-    python benchmarks/paired.py --baseline-checkout DIR [--phases il,rl] [--iterations 5]
-        [--rounds 4] [--json PATH]
+    python benchmarks/paired.py --baseline-checkout DIR [--size quickstart|r2r]
+        [--phases il,rl] [--iterations 5] [--rounds 4] [--json PATH]
 
 `DIR` is a checkout of the program to compare with, e.g. today's main:
 `git worktree add --detach ../baseline 6b1cf34`. Each side runs in its own worker process (this
 file with `--worker`, `PYTHONPATH` set to its checkout, so `import lrxr` and `experiments` are that
-checkout's) that builds the quickstart's data, model and config (`_quickstart.quickstart_data`:
-368k parameters, batch 64, 14 steps), compiles `run_chunk` for each phase with `chunk =
+checkout's) that builds the `--size` row's data, model and config: `quickstart`, the quickstart's
+and the tables' (`_quickstart.quickstart_data`: 368k parameters, batch 64, 14 steps), or `r2r`,
+the R2R follower's (`_r2r.r2r_data`: `experiments.r2r`'s model, 1.19M parameters, R2R train with
+its geometric features, batch 64, 20 steps); it compiles `run_chunk` for each phase with `chunk =
 --iterations` from the same initial parameters and key, and then times one chunk whenever asked.
 The main process asks them in turn, `--rounds` times per phase (the order flips every round), so
 both see the same machine load; `s_per_update` is each side's best, `speedup` = baseline /
-candidate (also per round, `round_speedups`); `cpu_speedup` is the same ratio of the process CPU
+candidate of the best chunks (per round: `round_speedups`, their `median_speedup` and
+`speedup_range`); `cpu_speedup` is the same ratio of the process CPU
 seconds (steadier than wall time when other work shares the cores). Each worker counts its
 update's matmul FLOPs from the jaxpr (`_flops`) and measures the float32 matmul rate at its
 three largest dot shapes and at 1024^3 in its own process: `gflops` achieved,
@@ -26,6 +29,7 @@ import dataclasses
 import functools
 import json
 import os
+import statistics
 import subprocess
 import sys
 import time
@@ -33,21 +37,36 @@ import warnings
 from pathlib import Path
 
 HERE = Path(__file__).resolve().parent
+SIZES = ("quickstart", "r2r")
 
 
-def worker(iterations: int, phases: list[str]) -> None:
+def build(size: str):
+    """`(config, graphs, features, data, policy_config)` of the `size` row (see the docstring)."""
+    if size == "quickstart":
+        from _quickstart import quickstart_data
+
+        return quickstart_data()
+    if size == "r2r":
+        from _common import data_dir
+        from _r2r import r2r_data
+
+        return r2r_data(data_dir())
+    raise ValueError(f"unknown size {size!r}; choose from {SIZES}")
+
+
+def worker(iterations: int, phases: list[str], size: str) -> None:
     """Builds, compiles and answers `{"phase": ...}` lines on stdin with one timed chunk each."""
     import jax
     import numpy as np
     from _flops import PEAK_SHAPE, measured_rate, throughput
-    from _quickstart import init_params, quickstart_data
+    from _quickstart import init_params
 
     import lrxr
     from lrxr.policy import count_parameters, make_policy
     from lrxr.training import updates as train_lib
 
     warnings.filterwarnings("ignore", message="Some donated buffers were not usable")
-    config, graphs, features, data, policy_config = quickstart_data()
+    config, graphs, features, data, policy_config = build(size)
     train_config = dataclasses.replace(config.train, chunk=iterations)
     graphdef, params = init_params(jax.random.key(0), policy_config)
     policy = make_policy(graphdef, train=True)
@@ -83,9 +102,9 @@ def worker(iterations: int, phases: list[str]) -> None:
 class Worker:
     """One side's worker process (`PYTHONPATH` = its checkout)."""
 
-    def __init__(self, checkout: Path, iterations: int, phases: list[str]):
+    def __init__(self, checkout: Path, iterations: int, phases: list[str], size: str):
         env = dict(os.environ, PYTHONPATH=str(checkout))
-        command = [sys.executable, str(HERE / "paired.py"), "--worker"]
+        command = [sys.executable, str(HERE / "paired.py"), "--worker", "--size", size]
         command += ["--iterations", str(iterations), "--phases", ",".join(phases)]
         self.process = subprocess.Popen(
             command, cwd=checkout, env=env, stdin=subprocess.PIPE, stdout=subprocess.PIPE, text=True
@@ -120,11 +139,12 @@ def main() -> None:
     parser.add_argument("--iterations", type=int, default=5, help="updates per timed chunk")
     parser.add_argument("--rounds", type=int, default=4, help="timed chunks per side and phase")
     parser.add_argument("--json", help="write the rows here")
+    parser.add_argument("--size", choices=SIZES, default="quickstart", help="the model and data")
     parser.add_argument("--worker", action="store_true", help=argparse.SUPPRESS)
     args = parser.parse_args()
     phases = [p for p in args.phases.split(",") if p]
     if args.worker:
-        worker(args.iterations, phases)
+        worker(args.iterations, phases, args.size)
         return
     sys.path.insert(0, str(HERE))
     from _common import print_table, write_json
@@ -132,7 +152,9 @@ def main() -> None:
     sides = {"candidate": HERE.parent}
     if args.baseline_checkout is not None:
         sides = {"baseline": args.baseline_checkout.resolve(), **sides}
-    workers = {name: Worker(path, args.iterations, phases) for name, path in sides.items()}
+    workers = {
+        name: Worker(path, args.iterations, phases, args.size) for name, path in sides.items()
+    }
     ready = {name: w.ready() for name, w in workers.items()}
     load = os.getloadavg()[0]
     times = {(name, p): [] for name in sides for p in phases}
@@ -155,6 +177,7 @@ def main() -> None:
             side = ready[name][phase]
             gflops = side["gflop_per_update"] / best
             row = {
+                "size": args.size,
                 "phase": phase,
                 "side": name,
                 "s_per_update": best,
@@ -176,13 +199,14 @@ def main() -> None:
                 base = times["baseline", phase]
                 row["speedup"] = min(base) / min(times[name, phase])
                 row["cpu_speedup"] = min(cpu["baseline", phase]) / min(cpu[name, phase])
-                row["round_speedups"] = [
-                    b / c for b, c in zip(base, times[name, phase], strict=True)
-                ]
+                rounds = [b / c for b, c in zip(base, times[name, phase], strict=True)]
+                row["round_speedups"] = rounds
+                row["median_speedup"] = statistics.median(rounds)
+                row["speedup_range"] = [min(rounds), max(rounds)]
             rows.append(row)
-    columns = ["phase", "side", "s_per_update", "episodes_per_s", "gflop_per_update", "gflops"]
+    columns = ["size", "phase", "side", "s_per_update", "episodes_per_s", "gflop_per_update", "gflops"]
     columns += ["shape_gflops", "peak_gflops", "fraction_of_peak", "fraction_of_shape_rate"]
-    columns += ["speedup", "cpu_speedup"] if "baseline" in sides else []
+    columns += ["speedup", "median_speedup", "cpu_speedup"] if "baseline" in sides else []
     print_table(rows, [*columns, "loss", "load_1m"])
     loads = " ".join(f"{x:.2f}" for x in os.getloadavg())
     print(f"load {loads}; {args.iterations} updates per chunk, best of {args.rounds} rounds")

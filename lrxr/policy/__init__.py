@@ -31,7 +31,8 @@ Dropout (`PolicyConfig.dropout`, 0.5 as in BabyWalk / EnvDrop) acts in train mod
 embeddings, on the context, inside `g`, on the previous-action embedding (if any) and on
 `h_t` before the action scorer (the recurrent carry keeps the undropped `h_t`);
 `feature_dropout` (0 here, 0.3 in EnvDrop) drops channels of the raw visual features, never the
-trailing angle features, with masks from a keyed integer hash (`byte_dropout`).
+trailing angle features. Every mask comes from a keyed integer hash (`byte_dropout`), whose rate
+is a multiple of 1/256 (0.2 drops 51/256 = 0.199 of the elements, 0.5 exactly half).
 
 Functional interface (`docs/architecture.md`, evaluation and training use it): build with
 `graphdef, params = init_policy(key, config)` (`nnx.split` once) and

@@ -16,6 +16,7 @@ __all__ = [
     "attend",
     "byte_dropout",
     "drop_visual",
+    "dropout",
     "hash_bits",
     "masked_softmax",
     "mix32",
@@ -91,6 +92,18 @@ def byte_dropout(key: jax.Array, x: jax.Array, rate: float) -> jax.Array:
         return x
     keep = (hash_bits(key, x.shape) >> 24) >= threshold
     return jnp.where(keep, x * (256 / (256 - threshold)), 0).astype(x.dtype)
+
+
+def dropout(x: jax.Array, rate: float, key: jax.Array | None) -> jax.Array:
+    """`byte_dropout` at `rate`, or `x` itself without a key (evaluation) or at rate 0.
+
+    Every dropout of the follower and the speaker is this one: the hash draws a fifth of the
+    integer arithmetic of `nnx.Dropout`'s threefry bits and fuses into the op that consumes the
+    mask, which on a CPU was a tenth of an update's op time.
+    """
+    if key is None or rate == 0.0:
+        return x
+    return byte_dropout(key, x, rate)
 
 
 def drop_visual(features: jax.Array, angle_size: int, rate: float, key: jax.Array | None):

@@ -15,6 +15,7 @@ from lrxr.policy.config import PolicyConfig
 from lrxr.policy.kernels import (
     attend,
     drop_visual,
+    dropout,
     masked_softmax,
     positional_encoding,
     raw_scores,
@@ -96,7 +97,6 @@ class InstructionEncoder(nnx.Module):
         self.forward_cell = nnx.OptimizedLSTMCell(config.word_dim, half, dtype=dtype, rngs=rngs)
         self.backward_cell = nnx.OptimizedLSTMCell(config.word_dim, half, dtype=dtype, rngs=rngs)
         self.bridge = nnx.Linear(config.hidden, config.hidden, dtype=dtype, rngs=rngs)
-        self.dropout = nnx.Dropout(config.dropout)
 
     def __call__(
         self,
@@ -126,12 +126,12 @@ class InstructionEncoder(nnx.Module):
         # LSTM, where a NaN would poison the gradient even behind the mask.
         embedded = jnp.take(table, tokens, axis=0, mode="clip")
         embedded = jnp.where(mask[:, None], embedded, 0.0).astype(self.config.compute_dtype)
-        embedded = self.dropout(embedded, deterministic=deterministic, rngs=key_embedding)
+        embedded = dropout(embedded, self.config.dropout, key_embedding)
 
         context, (h_forward, c_forward), (h_backward, c_backward) = bidirectional_lstm(
             self.forward_cell, self.backward_cell, embedded, mask
         )  # [T, H]
-        context = self.dropout(context, deterministic=deterministic, rngs=key_context)
+        context = dropout(context, self.config.dropout, key_context)
         context = jnp.where(mask[:, None], context, 0.0)
         hidden = jnp.tanh(self.bridge(jnp.concatenate([h_forward, h_backward])))
         cell = jnp.concatenate([c_forward, c_backward])
@@ -146,13 +146,13 @@ class VisualMLP(nnx.Module):
         self.input_norm = nnx.LayerNorm(config.feature_size, dtype=dtype, rngs=rngs)
         self.linear = nnx.Linear(config.feature_size, config.visual_hidden, dtype=dtype, rngs=rngs)
         self.output_norm = nnx.LayerNorm(config.visual_hidden, dtype=dtype, rngs=rngs)
-        self.dropout = nnx.Dropout(config.dropout)
+        self.rate = config.dropout
 
     def __call__(
         self, features: jax.Array, *, deterministic: bool, key: jax.Array | None = None
     ) -> jax.Array:
         hidden = self.output_norm(self.linear(self.input_norm(features)))
-        hidden = self.dropout(hidden, deterministic=deterministic, rngs=key)
+        hidden = dropout(hidden, self.rate, None if deterministic else key)
         return jax.nn.relu(hidden)
 
 
@@ -180,7 +180,6 @@ class CoGroundingDecoder(nnx.Module):
         action_keys = config.visual_hidden if config.project_candidates else features
         self.action_query = nnx.Linear(2 * hidden, action_keys, dtype=dtype, rngs=rngs)
         self.stop_feature = nnx.Param(jax.random.normal(rngs.params(), (features,)))
-        self.hidden_dropout = nnx.Dropout(config.dropout)
 
     def candidate_table(self, candidate_features: jax.Array) -> jax.Array:
         """`[K + 1, F + A]` candidate features with the STOP row (slot K) the learned feature."""
@@ -239,11 +238,11 @@ class CoGroundingDecoder(nnx.Module):
         previous = state.previous_feature.astype(dtype)
         if self.action_embedding is not None:
             previous = jnp.tanh(self.action_embedding(previous))  # [E]
-            previous = self.hidden_dropout(previous, deterministic=deterministic, rngs=key_action)
+            previous = dropout(previous, config.dropout, key_action)
         lstm_input = jnp.concatenate([text, vision, previous])
         (c_t, h_t), _ = self.cell((c_tm1, h_tm1), lstm_input)
 
-        h_t_dropped = self.hidden_dropout(h_t, deterministic=deterministic, rngs=key_hidden)
+        h_t_dropped = dropout(h_t, config.dropout, key_hidden)
         selector = self.action_query(jnp.concatenate([text, h_t_dropped]))  # [D_v] or [F + A]
         if config.project_candidates:
             table = self.candidate_table(candidates)

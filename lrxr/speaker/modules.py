@@ -9,7 +9,7 @@ import jax
 import jax.numpy as jnp
 from flax import nnx, struct
 
-from lrxr.policy.kernels import attend, byte_dropout
+from lrxr.policy.kernels import attend, dropout
 from lrxr.policy.modules import bidirectional_lstm
 from lrxr.speaker.config import SpeakerConfig
 
@@ -34,13 +34,6 @@ class SpeakerState:
     carry: DecoderCarry
 
 
-def _dropout(rate: float, x: jax.Array, key: jax.Array | None) -> jax.Array:
-    """The follower's hash-based dropout (`lrxr.policy.byte_dropout`: a keyed integer hash, a
-    fraction of threefry's cost on CPU, where a decoder step draws a mask per token); none
-    without a key (evaluation and decoding)."""
-    return x if key is None else byte_dropout(key, x, rate)
-
-
 class PathEncoder(nnx.Module):
     """Dropout -> bidirectional LSTM over the path's action features `[S, F + A]`."""
 
@@ -55,7 +48,7 @@ class PathEncoder(nnx.Module):
         self.bridge = nnx.Linear(config.hidden, config.hidden, dtype=dtype, rngs=rngs)
 
     def _drop(self, x, key):
-        return _dropout(self.config.dropout, x, key)
+        return dropout(x, self.config.dropout, key)
 
     def __call__(
         self, features: jax.Array, mask: jax.Array, *, deterministic: bool, key=None
@@ -99,7 +92,7 @@ class InstructionDecoder(nnx.Module):
         self.vocabulary = nnx.Linear(hidden, config.vocab_size, dtype=dtype, rngs=rngs)
 
     def _drop(self, x, key):
-        return _dropout(self.config.dropout, x, key)
+        return dropout(x, self.config.dropout, key)
 
     def __call__(
         self, state: SpeakerState, token: jax.Array, *, deterministic: bool, key=None
