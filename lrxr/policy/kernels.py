@@ -19,7 +19,6 @@ __all__ = [
     "dropout",
     "hash_bits",
     "masked_softmax",
-    "matvec",
     "mix32",
     "positional_encoding",
     "raw_scores",
@@ -52,22 +51,9 @@ def masked_softmax(scores: jax.Array, mask: jax.Array | None) -> jax.Array:
 def attend(
     query: jax.Array, keys: jax.Array, values: jax.Array, mask: jax.Array | None
 ) -> tuple[jax.Array, jax.Array]:
-    """Dot-product attention of a query `[D]` over `keys [N, D]`: (`[E]`, weights `[N]`).
-
-    Both products are multiply-reduces (`matvec`), not `@`: see there.
-    """
-    weights = masked_softmax(matvec(keys, query), mask)
-    return matvec(values.T, weights), weights
-
-
-def matvec(matrix: jax.Array, vector: jax.Array) -> jax.Array:
-    """`matrix [..., N, D] @ vector [D]` as a multiply and a sum over `D`.
-
-    Under the rollout's `vmap` over episodes a matrix-vector product becomes a batched
-    `dot_general` of 64 tiny products, which XLA:CPU runs one by one; the multiply-reduce is
-    one fused loop, forward and backward. It sums in another order than a dot.
-    """
-    return (matrix * vector).sum(axis=-1)
+    """Dot-product attention of a query `[D]` over `keys [N, D]`: (`[E]`, weights `[N]`)."""
+    weights = masked_softmax(keys @ query, mask)
+    return weights @ values, weights
 
 
 def mix32(x: jax.Array) -> jax.Array:
@@ -146,4 +132,4 @@ def raw_scores(query: jax.Array, visual: jax.Array, angles: jax.Array) -> jax.Ar
     `[B, 36, F + A]` float32 tensor per step, kept again for the backward pass).
     """
     split = visual.shape[-1]
-    return matvec(visual, query[:split]) + matvec(angles, query[split:])
+    return visual @ query[:split] + angles @ query[split:]

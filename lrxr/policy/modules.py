@@ -17,7 +17,6 @@ from lrxr.policy.kernels import (
     drop_visual,
     dropout,
     masked_softmax,
-    matvec,
     positional_encoding,
     raw_scores,
     split_visual,
@@ -363,9 +362,7 @@ class CoGroundingDecoder(nnx.Module):
             panorama = panorama.astype(dtype)
             visual, angles = split_visual(panorama, *visual_dropout, key_panorama)
             visual_weights = masked_softmax(raw_scores(visual_query, visual, angles), None)
-            vision = jnp.concatenate(
-                [matvec(visual.T, visual_weights), matvec(angles.T, visual_weights)]
-            )
+            vision = jnp.concatenate([visual_weights @ visual, visual_weights @ angles])
 
         previous = state.previous_feature.astype(dtype)
         if self.action_embedding is not None:
@@ -382,7 +379,7 @@ class CoGroundingDecoder(nnx.Module):
             candidate_keys = self.visual_mlp(
                 table, deterministic=deterministic, key=key_g_candidates
             )  # [K + 1, D_v]
-            scores = matvec(candidate_keys, selector)
+            scores = candidate_keys @ selector
         else:  # keys are the raw [K + 1, F + A] candidates; STOP's row apart, so the gradient
             # into the learned STOP feature is one [F + A] row, not a [K + 1, F + A] table.
             key_stop = None if deterministic else jax.random.fold_in(key_candidates, 1)
