@@ -351,72 +351,36 @@ def load_word_vectors(
     if dim is not None and dim < 1:
         raise ValueError(f"dim must be >= 1, got {dim}")
     path = Path(path)
+    rows, exact, lines, dim = _read_vectors(path, vocab, dim, check_all=check_all)
+    matrix = _embedding_matrix(rows, len(vocab), dim, missing=missing, seed=seed, scale=scale)
+    return matrix, _coverage(vocab, rows, exact, lines)
+
+
+def _read_vectors(
+    path: Path, vocab: Vocab, dim: int | None, *, check_all: bool
+) -> tuple[dict[int, np.ndarray], set[int], int, int]:
+    """The vectors of `vocab`'s words in the file (see `load_word_vectors`).
+
+    Returns:
+        `(rows, exact, lines, dim)`: the vector of each vocabulary row found, the rows found
+        by their exact spelling, the number of vector lines, and `D`.
+    """
     rows: dict[int, np.ndarray] = {}
     exact: set[int] = set()
     lines = 0
-    for number, raw in _open_lines(path):
-        try:
-            line = raw.decode("utf-8")
-        except UnicodeDecodeError as e:
-            raise _error(path, f"not UTF-8 ({e})", line=number) from None
-        line = line.rstrip("\r\n").rstrip(" ")
-        if not line:
-            continue
-        fields = line.split(" ")
+    for number, fields in _fields(path):
         if lines == 0 and len(fields) == 2 and all(f.isdigit() for f in fields):
-            if dim is not None and int(fields[1]) != dim:
-                raise _error(
-                    path,
-                    f"header gives dimension {fields[1]}, expected {dim}",
-                    line=number,
-                    field="dim",
-                )
-            dim = int(fields[1])
+            dim = _header_dim(path, number, fields, dim)
             continue
-        if dim is None:
-            dim = len(fields) - 1
-            if dim < 1:
-                raise _error(path, "a word without values", line=number, field="v1")
-        if len(fields) < dim + 1:
-            raise _error(
-                path,
-                f"expected a word and {dim} values, got {len(fields)} space-separated fields",
-                line=number,
-                field=f"v{len(fields)}",
-            )
+        dim = _line_dim(path, number, fields, dim)
         lines += 1
         word = " ".join(fields[:-dim])
         if not word:
             raise _error(path, "empty word", line=number, field="word")
-        row = vocab._index.get(word)
-        is_exact = row is not None
-        if row is None:
-            row = vocab._index.get(word.lower())
-            if row is not None and row in rows:
-                row = None  # an earlier exact or lowercased match already holds this row
-        if row is not None and row in exact:
-            row = None  # duplicate word in the file: the first one wins
+        row, is_exact = _vocab_row(vocab, word, rows, exact)
         if row is None and not check_all:
             continue
-        values = fields[-dim:]
-        try:
-            vector = np.array(values, dtype=np.float32)
-        except ValueError:
-            bad = next(i for i, v in enumerate(values) if not _is_float(v))
-            raise _error(
-                path,
-                f"value {values[bad]!r} of word {word!r} is not a number",
-                line=number,
-                field=f"v{bad + 1}",
-            ) from None
-        if not np.all(np.isfinite(vector)):
-            bad = int(np.flatnonzero(~np.isfinite(vector))[0])
-            raise _error(
-                path,
-                f"value {values[bad]!r} of word {word!r} is not finite",
-                line=number,
-                field=f"v{bad + 1}",
-            )
+        vector = _parse_values(path, number, word, fields[-dim:])
         if row is None or row == PAD_ID:
             continue
         rows[row] = vector
@@ -424,26 +388,124 @@ def load_word_vectors(
             exact.add(row)
     if dim is None or lines == 0:
         raise _error(path, "no word vectors in the file")
+    return rows, exact, lines, dim
 
+
+def _fields(path: Path) -> Iterator[tuple[int, list[str]]]:
+    """Yields `(line_number, space-separated fields)` of every line that is not blank."""
+    for number, raw in _open_lines(path):
+        try:
+            line = raw.decode("utf-8")
+        except UnicodeDecodeError as e:
+            raise _error(path, f"not UTF-8 ({e})", line=number) from None
+        line = line.rstrip("\r\n").rstrip(" ")
+        if line:
+            yield number, line.split(" ")
+
+
+def _header_dim(path: Path, number: int, fields: list[str], dim: int | None) -> int:
+    """The `D` of a word2vec-style `count dim` header, checked against a given `dim`."""
+    if dim is not None and int(fields[1]) != dim:
+        raise _error(
+            path, f"header gives dimension {fields[1]}, expected {dim}", line=number, field="dim"
+        )
+    return int(fields[1])
+
+
+def _line_dim(path: Path, number: int, fields: list[str], dim: int | None) -> int:
+    """`D` (from this line when none is known yet), checked against the line's field count."""
+    if dim is None:
+        dim = len(fields) - 1
+        if dim < 1:
+            raise _error(path, "a word without values", line=number, field="v1")
+    if len(fields) < dim + 1:
+        raise _error(
+            path,
+            f"expected a word and {dim} values, got {len(fields)} space-separated fields",
+            line=number,
+            field=f"v{len(fields)}",
+        )
+    return dim
+
+
+def _vocab_row(
+    vocab: Vocab, word: str, rows: dict[int, np.ndarray], exact: set[int]
+) -> tuple[int | None, bool]:
+    """The vocabulary row a file word fills, or None, and whether it matched exactly.
+
+    An exact spelling wins over a lowercased match read earlier; a second lowercased match of
+    a row, or any later line of a row already matched exactly, fills nothing.
+    """
+    row = vocab._index.get(word)
+    is_exact = row is not None
+    if row is None:
+        row = vocab._index.get(word.lower())
+        if row is not None and row in rows:
+            row = None  # an earlier exact or lowercased match already holds this row
+    if row is not None and row in exact:
+        row = None  # duplicate word in the file: the first one wins
+    return row, is_exact
+
+
+def _parse_values(path: Path, number: int, word: str, values: list[str]) -> np.ndarray:
+    """The `[D]` float32 vector of a line's values; every one must be a finite number."""
+    try:
+        vector = np.array(values, dtype=np.float32)
+    except ValueError:
+        bad = next(i for i, v in enumerate(values) if not _is_float(v))
+        raise _error(
+            path,
+            f"value {values[bad]!r} of word {word!r} is not a number",
+            line=number,
+            field=f"v{bad + 1}",
+        ) from None
+    if not np.all(np.isfinite(vector)):
+        bad = int(np.flatnonzero(~np.isfinite(vector))[0])
+        raise _error(
+            path,
+            f"value {values[bad]!r} of word {word!r} is not finite",
+            line=number,
+            field=f"v{bad + 1}",
+        )
+    return vector
+
+
+def _embedding_matrix(
+    rows: dict[int, np.ndarray],
+    size: int,
+    dim: int,
+    *,
+    missing: str,
+    seed: int,
+    scale: float | None,
+) -> np.ndarray:
+    """The `[size, D]` float32 matrix: the vectors found, `missing` rows elsewhere, and a
+    zero `<pad>` row."""
     found_rows = np.array(sorted(rows), np.int64)
     if missing == "zeros":
-        matrix = np.zeros((len(vocab), dim), np.float32)
+        matrix = np.zeros((size, dim), np.float32)
     else:
         if scale is None:
             scale = float(np.std(np.stack([rows[r] for r in found_rows]))) if rows else 1.0
         rng = np.random.default_rng(seed)
-        matrix = rng.normal(0.0, scale, size=(len(vocab), dim)).astype(np.float32)
+        matrix = rng.normal(0.0, scale, size=(size, dim)).astype(np.float32)
     if len(found_rows):
         matrix[found_rows] = np.stack([rows[r] for r in found_rows])
     matrix[PAD_ID] = 0.0
+    return matrix
 
+
+def _coverage(
+    vocab: Vocab, rows: dict[int, np.ndarray], exact: set[int], lines: int
+) -> VectorCoverage:
+    """How many of the vocabulary's words (the special tokens aside) the file covered."""
     first_word = len(SPECIAL_TOKENS)
     missing_words = tuple(
         w for i, w in enumerate(vocab.words[first_word:], start=first_word) if i not in rows
     )
     total = len(vocab) - first_word
     found = total - len(missing_words)
-    coverage = VectorCoverage(
+    return VectorCoverage(
         found=found,
         missing=missing_words,
         total=total,
@@ -451,7 +513,6 @@ def load_word_vectors(
         lowercase_matches=sum(1 for r in rows if r not in exact and r >= first_word),
         lines=lines,
     )
-    return matrix, coverage
 
 
 def _is_float(value: str) -> bool:

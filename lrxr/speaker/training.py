@@ -264,112 +264,148 @@ def train_speaker(
     graphdef, runner = initial_runner(config, model)
     runner = jax.device_put(runner, jax.devices()[0])  # committed, like a restored one
     out = Path(out_dir) if out_dir is not None else None
-    checkpointer = logger = None
+    run = _SpeakerRun(graphdef, config, validation, log)
     if out is not None:
-        checkpointer = Checkpointer(
+        runner = run.open(out, runner, resume, run_config=run_config, best_metric=best_metric)
+    first_step = int(runner.step)
+    signals = faults.stop_signals() if out is not None else contextlib.nullcontext()
+    resume_text = resume_command or f"train_speaker(..., out_dir={str(out)!r}, resume=True)"
+    try:
+        with faults.in_run(out / "checkpoints" if out else None, resume_text), signals as stop:
+            runner = run.schedule(runner, data, stop, resume_text)
+    finally:
+        for resource in (run.logger, run.checkpointer):
+            if resource is not None:
+                resource.close()
+    return SpeakerTrainResult(
+        graphdef=graphdef,
+        params=runner.params,
+        history=run.history,
+        seconds=time.perf_counter() - started,
+        updates_per_second=(
+            run.timed_updates / run.timed_seconds if run.timed_seconds else float("nan")
+        ),
+        updates=int(runner.step) - first_step,
+    )
+
+
+class _SpeakerRun:
+    """The host side of one `train_speaker` call: outputs, validations and the chunk loop."""
+
+    def __init__(self, graphdef, config: SpeakerTrainConfig, validation, log: Callable):
+        self.graphdef = graphdef
+        self.config = config
+        self.validation = validation
+        self.log = log
+        self.checkpointer: Checkpointer | None = None
+        self.logger: MetricsLogger | None = None
+        self.history: list[dict] = []
+        # This call's chunks after its first (which compiles), for `updates_per_second`.
+        self.timed_updates, self.timed_seconds = 0, 0.0
+
+    def open(self, out: Path, runner, resume: bool, *, run_config, best_metric) -> RunnerState:
+        """Opens the checkpointer and metrics log in `out`; with `resume`, the runner of the
+        latest checkpoint (returned) and the validations logged up to it. Without `resume`, a
+        folder that already holds checkpoints is a `ConfigError`."""
+        config = self.config
+        self.checkpointer = Checkpointer(
             out / "checkpoints",
             keep_last=config.keep_last,
             best_metric=best_metric,
             best_mode="min",
             config=run_config if run_config is not None else config,
         )
-        if not resume and checkpointer.latest_step() is not None:
-            checkpointer.close()
+        if not resume and self.checkpointer.latest_step() is not None:
+            self.checkpointer.close()
             raise ConfigError(
-                f"{out / 'checkpoints'} already holds a run (step {checkpointer.latest_step()}): "
-                "resume it, or train into another folder"
+                f"{out / 'checkpoints'} already holds a run (step "
+                f"{self.checkpointer.latest_step()}): resume it, or train into another folder"
             )
-        restored = checkpointer.restore_latest(runner) if resume else None
+        restored = self.checkpointer.restore_latest(runner) if resume else None
         if restored is not None:
             runner = restored.state
-            log(f"resuming from checkpoint step {restored.step} in {out / 'checkpoints'}")
-        logger = MetricsLogger(
+            self.log(f"resuming from checkpoint step {restored.step} in {out / 'checkpoints'}")
+        self.logger = MetricsLogger(
             out / "metrics.jsonl",
             resume_step=int(runner.step) if resume else None,
             overwrite=not resume,
         )
-    # A resumed run's history starts with the validations it logged up to its checkpoint, so it
-    # is the uninterrupted run's (and a finished run resumed, e.g. to score it again, keeps it).
-    history: list[dict] = (
-        [
-            {k: v for k, v in record.items() if k != "phase"}
-            for record in logged_validations(out / "metrics.jsonl", int(runner.step))
-        ]
-        if out is not None and resume
-        else []
-    )
+        # A resumed run's history starts with the validations it logged up to its checkpoint,
+        # so it is the uninterrupted run's (and a finished run resumed, e.g. to score it again,
+        # keeps it).
+        if resume:
+            logged = logged_validations(out / "metrics.jsonl", int(runner.step))
+            self.history = [{k: v for k, v in r.items() if k != "phase"} for r in logged]
+        return runner
 
-    def validate(step: int) -> dict[str, float]:
+    def schedule(self, runner, data: SpeakerData, stop, resume_text: str) -> RunnerState:
+        """The chunks up to `config.iterations`, then a last validation if none ran at the
+        final step; a stop signal ends it at a chunk boundary with `Stopped`."""
+        config = self.config
+        # Only what an update reads is static: runs that differ in their schedule, loop or
+        # seed (a resumed run given more iterations) share one compiled chunk.
+        program = dataclasses.replace(
+            config, seed=0, iterations=0, eval_every=1, save_every=1, keep_last=1, eval_batch_size=1
+        )
+        buckets = bucket_by_length(data, config.length_buckets)
+        step = int(runner.step)
+        first = True  # this call's first chunk compiles: kept out of the timing
+        while step < config.iterations:
+            tick = time.perf_counter()
+            runner, info = run_chunk(
+                runner,
+                np.int32(config.iterations - step),
+                graphdef=self.graphdef,
+                data=buckets,
+                config=program,
+            )
+            info = jax.device_get(info)
+            new_step = int(runner.step)
+            if not first:
+                self.timed_updates += new_step - step
+                self.timed_seconds += time.perf_counter() - tick
+            first = False
+            self._after_chunk(runner, info, step, new_step, stop, resume_text)
+            step = new_step
+        if self.validation and (not self.history or self.history[-1]["step"] < step):
+            self.validate(runner, step)  # none logged at this step by this call
+        return runner
+
+    def _after_chunk(self, runner, info, step: int, new_step: int, stop, resume_text: str):
+        """Logs a chunk's mean loss and runs the validation, checkpoint and stop it makes
+        due."""
+        config = self.config
+        active = info.pop("active")
+        means = {k: float(np.mean(v[active])) for k, v in info.items()}
+        if self.logger is not None:
+            self.logger.log(new_step, means, phase="speaker")
+        crossed = lambda every: new_step // every > step // every  # noqa: E731
+        values = None
+        if crossed(config.eval_every) or new_step == config.iterations:
+            values = self.validate(runner, new_step)
+        else:
+            self.log(f"step {new_step} loss={means['loss']:.3f}")
+        signum = stop.signal if stop is not None else None
+        if self.checkpointer is not None and (values or crossed(config.save_every) or signum):
+            self.checkpointer.save(new_step, runner, metrics=values)
+        if signum:
+            self.log(f"stopped at step {new_step}: resume with {resume_text}")
+            raise faults.Stopped(new_step, signum)
+
+    def validate(self, runner, step: int) -> dict[str, float]:
+        """The perplexity of every validation split at `step`, logged and kept in the
+        history."""
         values = {}
-        for split, pairs in validation.items():
-            found = evaluate_nll(graphdef, runner.params, pairs, batch_size=config.eval_batch_size)
+        for split, pairs in self.validation.items():
+            found = evaluate_nll(
+                self.graphdef, runner.params, pairs, batch_size=self.config.eval_batch_size
+            )
             values.update({f"{split}/{k}": v for k, v in found.items() if k != "tokens"})
-        history.append({"step": step, **values})
-        if logger is not None:
-            logger.log(step, values, phase="speaker/eval")
-        log(f"step {step} " + " ".join(f"{k}={v:.3f}" for k, v in values.items()))
+        self.history.append({"step": step, **values})
+        if self.logger is not None:
+            self.logger.log(step, values, phase="speaker/eval")
+        self.log(f"step {step} " + " ".join(f"{k}={v:.3f}" for k, v in values.items()))
         return values
-
-    signals = faults.stop_signals() if out is not None else contextlib.nullcontext()
-    resume_text = resume_command or f"train_speaker(..., out_dir={str(out)!r}, resume=True)"
-    # Only what an update reads is static: runs that differ in their schedule, loop or seed
-    # (a resumed run given more iterations) share one compiled chunk.
-    program = dataclasses.replace(
-        config, seed=0, iterations=0, eval_every=1, save_every=1, keep_last=1, eval_batch_size=1
-    )
-    buckets = bucket_by_length(data, config.length_buckets)
-    timed_updates, timed_seconds = 0, 0.0
-    first_step = int(runner.step)
-    try:
-        with faults.in_run(out / "checkpoints" if out else None, resume_text), signals as stop:
-            step = int(runner.step)
-            first = True  # this call's first chunk compiles: kept out of the timing
-            while step < config.iterations:
-                tick = time.perf_counter()
-                runner, info = run_chunk(
-                    runner,
-                    np.int32(config.iterations - step),
-                    graphdef=graphdef,
-                    data=buckets,
-                    config=program,
-                )
-                info = jax.device_get(info)
-                new_step = int(runner.step)
-                if not first:
-                    timed_updates += new_step - step
-                    timed_seconds += time.perf_counter() - tick
-                first = False
-                active = info.pop("active")
-                means = {k: float(np.mean(v[active])) for k, v in info.items()}
-                if logger is not None:
-                    logger.log(new_step, means, phase="speaker")
-                crossed = lambda every, a=step, b=new_step: b // every > a // every  # noqa: E731
-                step = new_step
-                values = None
-                if crossed(config.eval_every) or step == config.iterations:
-                    values = validate(step)
-                else:
-                    log(f"step {step} loss={means['loss']:.3f}")
-                signum = stop.signal if stop is not None else None
-                if checkpointer is not None and (values or crossed(config.save_every) or signum):
-                    checkpointer.save(step, runner, metrics=values)
-                if signum:
-                    log(f"stopped at step {step}: resume with {resume_text}")
-                    raise faults.Stopped(step, signum)
-            if validation and (not history or history[-1]["step"] < step):  # none logged here
-                validate(step)
-    finally:
-        for resource in (logger, checkpointer):
-            if resource is not None:
-                resource.close()
-    return SpeakerTrainResult(
-        graphdef=graphdef,
-        params=runner.params,
-        history=history,
-        seconds=time.perf_counter() - started,
-        updates_per_second=timed_updates / timed_seconds if timed_seconds else float("nan"),
-        updates=int(runner.step) - first_step,
-    )
 
 
 def restore_speaker(

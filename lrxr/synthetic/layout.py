@@ -296,6 +296,60 @@ def generate_layout(
     lo, hi = rooms_per_house
     if not 3 <= lo <= hi:
         raise ValueError(f"rooms_per_house must satisfy 3 <= lo <= hi, got {rooms_per_house}")
+    rooms, doors = _plan_house(
+        rng,
+        rooms_per_house=rooms_per_house,
+        stairs_prob=stairs_prob,
+        room_size=room_size,
+        hall_width=hall_width,
+        door_width=door_width,
+        extra_door_prob=extra_door_prob,
+    )
+    xy_parts, z_parts, room_parts, edge_parts = [], [], [], []
+    offset = 0
+    for room in rooms:
+        xy, floor_z, local = _room_viewpoints(rng, room, spacing, jitter, max_edge_length)
+        xy_parts.append(xy)
+        z_parts.append(floor_z)
+        room_parts.append(np.full(len(xy), room.index))
+        edge_parts += [(offset + a, offset + b) for a, b in local]
+        offset += len(xy)
+    xy = np.concatenate(xy_parts)
+    room_of = np.concatenate(room_parts)
+    heights = CAMERA_HEIGHT + rng.normal(0.0, 0.02, len(xy))
+    # Rounded to 0.1 mm so the positions written to the connectivity files are these exactly.
+    xy = np.round(xy, 4)
+    heights = np.round(heights, 4)
+    positions = np.round(np.concatenate([xy, (np.concatenate(z_parts) + heights)[:, None]], -1), 4)
+    door_edges, doors = _place_doors(doors, rooms, xy, room_of)
+    edges = np.array(sorted(set(edge_parts + door_edges)), dtype=np.int64).reshape(-1, 2)
+    layout = Layout(
+        scan=scan,
+        rooms=tuple(rooms),
+        doors=tuple(doors),
+        viewpoint_ids=_viewpoint_ids(rng, len(xy)),
+        positions=positions,
+        heights=heights,
+        room_of=room_of,
+        edges=edges,
+    )
+    check_layout(layout)
+    return layout
+
+
+def _plan_house(
+    rng: np.random.Generator,
+    *,
+    rooms_per_house: tuple[int, int],
+    stairs_prob: float,
+    room_size: tuple[float, float],
+    hall_width: tuple[float, float],
+    door_width: float,
+    extra_door_prob: float,
+) -> tuple[list[Room], list[Door]]:
+    """The rooms and doors of a house: a ground floor around a hub and, with probability
+    `stairs_prob` (at least 5 rooms), a staircase up to a second floor around a hallway."""
+    lo, hi = rooms_per_house
     n_rooms = int(rng.integers(lo, hi + 1))
     two_floors = n_rooms >= 5 and rng.random() < stairs_prob
     n_upper = int(rng.integers(2, min(4, n_rooms - 3) + 1)) if two_floors else 0
@@ -316,88 +370,78 @@ def generate_layout(
         hall_width=hall_width,
         **shared,
     )
-    stair = None
-    if two_floors:
-        hx0, hy0, hx1, hy1 = rooms[hub0].bounds
-        width = min(hy1 - hy0, 2.4)
-        stair = len(rooms)
-        rooms.append(Room(stair, "staircase", 0, (hx1, hy0, hx1 + STAIR_LENGTH, hy0 + width)))
-        doors.append(Door((hub0, stair), (hx1, hy0 + width / 2), width))
-        upper_types = [
-            str(t)
-            for t in rng.choice(
-                ["bedroom", "bathroom", "office", "bedroom"], size=n_upper - 1, replace=False
-            )
-        ]
-        hub1 = _plan_floor(
-            rng,
-            floor=1,
-            x0=hx1 + STAIR_LENGTH,
-            n_side=n_upper - 1,
-            hub_type="hallway",
-            side_types=upper_types,
-            hall_width=(width + 0.01, max(width + 0.01, hall_width[1])),
-            **shared,
+    if not two_floors:
+        return rooms, doors
+    hx0, hy0, hx1, hy1 = rooms[hub0].bounds
+    width = min(hy1 - hy0, 2.4)
+    stair = len(rooms)
+    rooms.append(Room(stair, "staircase", 0, (hx1, hy0, hx1 + STAIR_LENGTH, hy0 + width)))
+    doors.append(Door((hub0, stair), (hx1, hy0 + width / 2), width))
+    upper_types = [
+        str(t)
+        for t in rng.choice(
+            ["bedroom", "bathroom", "office", "bedroom"], size=n_upper - 1, replace=False
         )
-        doors.append(Door((stair, hub1), (hx1 + STAIR_LENGTH, hy0 + width / 2), width))
+    ]
+    hub1 = _plan_floor(
+        rng,
+        floor=1,
+        x0=hx1 + STAIR_LENGTH,
+        n_side=n_upper - 1,
+        hub_type="hallway",
+        side_types=upper_types,
+        hall_width=(width + 0.01, max(width + 0.01, hall_width[1])),
+        **shared,
+    )
+    doors.append(Door((stair, hub1), (hx1 + STAIR_LENGTH, hy0 + width / 2), width))
+    return rooms, doors
 
-    xy_parts, z_parts, room_parts, edge_parts = [], [], [], []
-    offset = 0
-    for room in rooms:
-        if room.type == "staircase":
-            x0, y0, x1, y1 = room.bounds
-            xs = x0 + (np.arange(2) + 0.5) * (x1 - x0) / 2
-            xy = np.stack([xs, np.full(2, (y0 + y1) / 2)], -1)
-            xy = xy + rng.uniform(-jitter, jitter, xy.shape) * np.array([0.5, 1.0])
-            floor_z = FLOOR_HEIGHT * (xy[:, 0] - x0) / (x1 - x0)
-            local = [(0, 1)]
-        else:
-            xy, grid = _room_grid(rng, room, spacing, jitter)
-            floor_z = np.full(len(xy), FLOOR_HEIGHT * room.floor)
-            diff = np.abs(grid[:, None, :] - grid[None, :, :]).max(-1)
-            length = np.linalg.norm(xy[:, None] - xy[None, :], axis=-1)
-            i, j = np.nonzero(np.triu((diff == 1) & (length <= max_edge_length)))
-            local = list(zip(i.tolist(), j.tolist(), strict=True))
-        xy_parts.append(xy)
-        z_parts.append(floor_z)
-        room_parts.append(np.full(len(xy), room.index))
-        edge_parts += [(offset + a, offset + b) for a, b in local]
-        offset += len(xy)
-    xy = np.concatenate(xy_parts)
-    room_of = np.concatenate(room_parts)
-    heights = CAMERA_HEIGHT + rng.normal(0.0, 0.02, len(xy))
-    # Rounded to 0.1 mm so the positions written to the connectivity files are these exactly.
-    xy = np.round(xy, 4)
-    heights = np.round(heights, 4)
-    positions = np.round(np.concatenate([xy, (np.concatenate(z_parts) + heights)[:, None]], -1), 4)
-    placed_doors = []
+
+def _room_viewpoints(
+    rng: np.random.Generator, room: Room, spacing: float, jitter: float, max_edge_length: float
+) -> tuple[np.ndarray, np.ndarray, list[tuple[int, int]]]:
+    """A room's viewpoints: `[P, 2]` jittered positions, their `[P]` floor heights and the
+    in-room edges `(i, j)` between them (a staircase: two viewpoints on its ramp)."""
+    if room.type == "staircase":
+        x0, y0, x1, y1 = room.bounds
+        xs = x0 + (np.arange(2) + 0.5) * (x1 - x0) / 2
+        xy = np.stack([xs, np.full(2, (y0 + y1) / 2)], -1)
+        xy = xy + rng.uniform(-jitter, jitter, xy.shape) * np.array([0.5, 1.0])
+        floor_z = FLOOR_HEIGHT * (xy[:, 0] - x0) / (x1 - x0)
+        return xy, floor_z, [(0, 1)]
+    xy, grid = _room_grid(rng, room, spacing, jitter)
+    floor_z = np.full(len(xy), FLOOR_HEIGHT * room.floor)
+    diff = np.abs(grid[:, None, :] - grid[None, :, :]).max(-1)
+    length = np.linalg.norm(xy[:, None] - xy[None, :], axis=-1)
+    i, j = np.nonzero(np.triu((diff == 1) & (length <= max_edge_length)))
+    return xy, floor_z, list(zip(i.tolist(), j.tolist(), strict=True))
+
+
+def _place_doors(
+    doors: list[Door], rooms: list[Room], xy: np.ndarray, room_of: np.ndarray
+) -> tuple[list[tuple[int, int]], list[Door]]:
+    """Joins each door's rooms by an edge between their viewpoints nearest the door, and moves
+    the door onto that edge; returns the edges and the moved doors."""
+    edges, placed = [], []
     for door in doors:
         ends = []
         for r in door.rooms:
             members = np.flatnonzero(room_of == r)
             d = np.linalg.norm(xy[members] - np.asarray(door.center), axis=-1)
             ends.append(int(members[np.argmin(d)]))
-        edge_parts.append(tuple(sorted(ends)))
-        placed_doors.append(_door_on_edge(door, rooms, xy[ends[0]], xy[ends[1]]))
-    doors = placed_doors
-    edges = np.array(sorted(set(edge_parts)), dtype=np.int64).reshape(-1, 2)
+        edges.append(tuple(sorted(ends)))
+        placed.append(_door_on_edge(door, rooms, xy[ends[0]], xy[ends[1]]))
+    return edges, placed
+
+
+def _viewpoint_ids(rng: np.random.Generator, n: int) -> tuple[str, ...]:
+    """`n` distinct random viewpoint ids."""
     ids: list[str] = []
-    while len(ids) < len(xy):
+    while len(ids) < n:
         vid = random_viewpoint_id(rng)
         if vid not in ids:
             ids.append(vid)
-    layout = Layout(
-        scan=scan,
-        rooms=tuple(rooms),
-        doors=tuple(doors),
-        viewpoint_ids=tuple(ids),
-        positions=positions,
-        heights=heights,
-        room_of=room_of,
-        edges=edges,
-    )
-    check_layout(layout)
-    return layout
+    return tuple(ids)
 
 
 def check_layout(layout: Layout) -> None:

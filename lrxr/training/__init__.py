@@ -2,6 +2,8 @@
 
 - `lrxr.training.updates`: `TrainConfig`, `RunnerState`, the losses, `update` and `run_chunk`
   (one jitted `lax.scan` of updates).
+- `lrxr.training.setup`: `TrainSetup` (the data, vocabulary and model a run reads) and
+  `LoopConfig` (how often the host loop validates, saves and logs).
 - `lrxr.training.loop`: `make_train(config, setup, out_dir)`, the host loop (validation,
   checkpoints, logs, exact resume).
 - `lrxr.training.validation`: `validate` / `evaluate_split`, the scoring of the validation
@@ -11,7 +13,8 @@
 """
 
 from lrxr.training.branching import branch_keys, branch_seeds, rekey
-from lrxr.training.loop import LoopConfig, Trainer, TrainResult, TrainSetup, make_train
+from lrxr.training.loop import Trainer, TrainResult, make_train
+from lrxr.training.setup import LoopConfig, TrainSetup
 from lrxr.training.updates import (
     ILConfig,
     RLConfig,

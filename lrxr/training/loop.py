@@ -32,11 +32,11 @@ import numpy as np
 
 from lrxr import faults, sharding
 from lrxr.checkpoint import Checkpointer
-from lrxr.data.batching import PaddingBudget, make_batch
-from lrxr.data.vocab import Vocab
+from lrxr.data.batching import make_batch
 from lrxr.metrics_log import MetricsLogger, Progress
-from lrxr.policy import PolicyConfig, init_policy, make_policy
+from lrxr.policy import init_policy, make_policy
 from lrxr.rollout import Policy
+from lrxr.training.setup import LoopConfig, TrainSetup
 from lrxr.training.updates import (
     RunnerState,
     TrainConfig,
@@ -78,54 +78,6 @@ __all__ = [
     "validate",
     "validation_key",
 ]
-
-
-@dataclasses.dataclass(frozen=True)
-class LoopConfig:
-    """How often the host validates, checkpoints and logs (in iterations)."""
-
-    eval_every: int = 2000
-    save_every: int = 1000  # also saved at every validation (and so at each phase end)
-    keep_last: int = 3
-    best_metric: str = "val_seen/sr"  # val_unseen never chooses a checkpoint
-    best_mode: str = "max"
-    eval_batch_size: int = 64
-    eval_max_episodes: int | None = None  # validate on a prefix of each split (faster)
-    reinit_patience: int = 10
-    tensorboard: bool = False
-    progress: bool | None = None  # None: a bar when stderr is a terminal
-    summary: bool = True  # print the validation history as a table at the end
-    devices: int | None = None  # data-parallel over this many local devices (None: all)
-    distributed: bool = False  # start `jax.distributed` from the environment (`lrxr.sharding`)
-
-
-@dataclasses.dataclass
-class TrainSetup:
-    """Everything a run reads, prepared on the host.
-
-    Attributes:
-      graphs: the `GraphSet` of every scan the episodes use.
-      features: a `FeatureTable` aligned with `graphs`, or None (angle features only).
-      sources: training episodes by source name (e.g. "sub", "synthesized", "complete").
-      weights: mixing weight of each source (a batch draws a source with this probability);
-        None: every episode equally likely.
-      validation: validation episodes by split name.
-      vocab, budget: tokenization and the padding budget shared by all splits.
-      policy_config: the model; `embeddings` optionally initialises its word embeddings.
-      reward_weights: how much each `+`-joined term of the RL reward counts (default 1 each);
-        runs that differ only here share one compiled RL program.
-    """
-
-    graphs: Any
-    features: Any
-    sources: Mapping[str, Sequence]
-    weights: Mapping[str, float] | None
-    validation: Mapping[str, Sequence]
-    vocab: Vocab
-    budget: PaddingBudget
-    policy_config: PolicyConfig
-    embeddings: np.ndarray | None = None
-    reward_weights: Sequence[float] | None = None  # of `TrainConfig.rl.reward`'s terms
 
 
 @dataclasses.dataclass
@@ -202,6 +154,35 @@ def make_train(
         write fails (default: a `make_train` call on `out_dir`).
     """
     out = Path(out_dir) if out_dir is not None else None
+    mesh = _start_mesh(config, loop)
+    graphdef, initial_params = _init_followers(config, setup)
+    _check_reward_weights(config, setup)
+    program = _Program(
+        config=config,
+        setup=setup,
+        loop=loop,
+        mesh=mesh,
+        graphdef=graphdef,
+        initial_params=initial_params,
+        eval_policy=make_policy(graphdef, train=False),
+        chunk=_chunk_function(config),
+        chunk_context=_chunk_context(config, setup, mesh, make_policy(graphdef, train=True)),
+        phases=(("il", config.il.iterations), ("rl", config.rl.iterations)),
+        out=out,
+        run_config=run_config if run_config is not None else config,
+        resume_text=resume_command or f"make_train(..., out_dir={str(out)!r})(resume=True)",
+    )
+    return Trainer(
+        run=sharding.on_mesh(mesh, program.train),
+        graphdef=graphdef,
+        initial_params=initial_params,
+        eval_policy=program.eval_policy,
+    )
+
+
+def _start_mesh(config: TrainConfig, loop: LoopConfig):
+    """The device mesh of the run (after `jax.distributed` when `loop.distributed`), with
+    both batch sizes checked against it; the writer process names it."""
     if loop.distributed:
         sharding.initialize()
     mesh = sharding.make_mesh(loop.devices)
@@ -209,52 +190,90 @@ def make_train(
     sharding.check_batch(loop.eval_batch_size, mesh, "loop.eval_batch_size")
     if sharding.is_writer():
         print(sharding.describe(mesh), flush=True)
-    seeds = config.seeds
+    return mesh
+
+
+def _init_followers(config: TrainConfig, setup: TrainSetup):
+    """The follower's graph definition and initial parameters: seed `s` initialises from key
+    `config.seed + s + 1`; with several seeds the parameters carry a leading seed axis."""
     made = [
         init_policy(
             jax.random.key(config.seed + s + 1), setup.policy_config, embeddings=setup.embeddings
         )
-        for s in range(seeds)
+        for s in range(config.seeds)
     ]
-    graphdef = made[0][0]
-    initial_params = made[0][1] if seeds == 1 else stack_seeds([p for _, p in made])
-    train_policy = make_policy(graphdef, train=True)
-    eval_policy = make_policy(graphdef, train=False)
+    params = made[0][1] if config.seeds == 1 else stack_seeds([p for _, p in made])
+    return made[0][0], params
+
+
+def _check_reward_weights(config: TrainConfig, setup: TrainSetup) -> None:
     terms = config.rl.reward.split("+")
     if setup.reward_weights is not None and len(setup.reward_weights) != len(terms):
         raise ValueError(
             f"reward_weights: {len(setup.reward_weights)} weights for the {len(terms)} terms "
             f"of rl.reward {config.rl.reward!r}"
         )
+
+
+def _chunk_function(config: TrainConfig) -> Callable:
+    """One seed runs the unbatched program (the checkpoints of single runs keep their layout);
+    several run `run_seeds_chunk`, whose batched matmuls round a little differently."""
+    return run_chunk if config.seeds == 1 else run_seeds_chunk
+
+
+def _chunk_context(config: TrainConfig, setup: TrainSetup, mesh, train_policy) -> dict:
+    """The keyword arguments of every chunk: the policy, and the graphs, features and training
+    data on the mesh's devices."""
     episodes, weights = episode_weights(setup.sources, setup.weights)
     batch = make_batch(episodes, setup.graphs, setup.vocab, setup.budget)
     data = make_train_data(batch, weights, setup.reward_weights)
     device_graphs = jax.device_put(setup.graphs)
     features = jax.device_put(setup.features) if setup.features is not None else None
     data, device_graphs, features = sharding.replicate((data, device_graphs, features), mesh)
-    phases = [("il", config.il.iterations), ("rl", config.rl.iterations)]
-    total = sum(n for _, n in phases)
-
-    # The seed picks keys and initial parameters, never the program: one compile serves them all.
-    program_config = dataclasses.replace(config, seed=0, seeds=1)
-    chunk_context = dict(
+    return dict(
         policy=train_policy,
         graphs=device_graphs,
         features=features,
         data=data,
-        config=program_config,
+        # The seed picks keys and initial parameters, never the program: one compile serves
+        # them all.
+        config=dataclasses.replace(config, seed=0, seeds=1),
     )
 
-    # One seed runs the unbatched program (the checkpoints of single runs keep their layout);
-    # several run `run_seeds_chunk`, whose batched matmuls round a little differently.
-    chunk_fn = run_chunk if seeds == 1 else run_seeds_chunk
-    multi = None if seeds == 1 else seeds  # the `seeds=` of evaluation and `chunk_means`
 
-    checkpoints = out / "checkpoints" if out is not None else None
-    resume_text = resume_command or f"make_train(..., out_dir={str(out)!r})(resume=True)"
+@dataclasses.dataclass(frozen=True)
+class _Program:
+    """What `make_train` prepares once and every call of its trainer runs."""
+
+    config: TrainConfig
+    setup: TrainSetup
+    loop: LoopConfig
+    mesh: Any
+    graphdef: Any
+    initial_params: Any
+    eval_policy: Policy
+    chunk: Callable  # `run_chunk` or `run_seeds_chunk`
+    chunk_context: dict  # its keyword arguments
+    phases: tuple[tuple[str, int], ...]  # (name, iterations), in order
+    out: Path | None
+    run_config: Any  # what `config.json` stores
+    resume_text: str  # the command that resumes this run
+
+    @property
+    def checkpoints(self) -> Path | None:
+        return self.out / "checkpoints" if self.out is not None else None
+
+    @property
+    def total(self) -> int:
+        return sum(n for _, n in self.phases)
+
+    @property
+    def seeds(self) -> int | None:
+        """The `seeds=` of evaluation and `chunk_means` (None: one seed)."""
+        return None if self.config.seeds == 1 else self.config.seeds
 
     def train(
-        key=None, *, resume: bool = True, stop_at: int | None = None, start=None
+        self, key=None, *, resume: bool = True, stop_at: int | None = None, start=None
     ) -> TrainResult:
         """Runs (or continues) the whole schedule; `stop_at` stops early at that iteration
         (rounded up to a chunk), as a crash would: without saving (what resumes is the last
@@ -266,129 +285,183 @@ def make_train(
         (after a validation due at that step), with a checkpoint of that step: `Stopped`, a
         `SystemExit` of status 143 / 130. A failed write is a `WriteFault` naming the last
         complete checkpoint step and the resume command."""
-        signals = faults.stop_signals() if out is not None else contextlib.nullcontext()
-        with faults.in_run(checkpoints, resume_text), signals as stop:
-            return schedule(key, resume, stop_at, start, stop or faults.StopRequest())
+        signals = faults.stop_signals() if self.out is not None else contextlib.nullcontext()
+        with faults.in_run(self.checkpoints, self.resume_text), signals as stop:
+            run = _Run(self, stop_at=stop_at, stop=stop or faults.StopRequest())
+            run.open(key, resume=resume, start=start)
+            return run.schedule()
 
-    def schedule(key, resume, stop_at, start, stop: faults.StopRequest) -> TrainResult:
-        """The body of `train`: resume, the chunks of each phase, validation and saves."""
-        started = time.perf_counter()
+
+class _Run:
+    """One call of a trainer: its runner, outputs and validation history, from the first
+    runner (fresh, branched or resumed) through the chunks of each phase to the stop."""
+
+    def __init__(self, program: _Program, *, stop_at: int | None, stop: faults.StopRequest):
+        self.program = program
+        self.loop = program.loop
+        self.stop_at = stop_at
+        self.stop = stop
+        self.started = time.perf_counter()
+        self.runner: RunnerState | None = None
+        self.checkpointer: Checkpointer | None = None
+        self.logger: MetricsLogger | None = None
+        self.progress: Progress | None = None
+        self.history: list[dict] = []
+        self.last_validation: Validation | None = None
+        self.halt: faults.Stopped | None = None  # a signal's stop
+        self.early = False  # `stop_at` reached
+
+    def open(self, key, *, resume: bool, start) -> None:
+        """The first runner, the checkpointer and the metrics log (with `resume`, from the
+        newest checkpoint and the validations logged before it), and the progress bar."""
+        program = self.program
+        self.runner = self._first_runner(key, start)
+        if program.out is not None:
+            self._open_outputs(resume, start)
+        if program.out is not None and resume:  # the validations logged before its checkpoint
+            self.history = logged_validations(program.out / "metrics.jsonl", self._step())
+        self.progress = Progress(
+            total=program.total,
+            desc="train",
+            initial=self._step(),
+            disable=None if self.loop.progress is None else not self.loop.progress,
+        )
+
+    def _first_runner(self, key, start) -> RunnerState:
+        program = self.program
         if start is not None:
             runner = jax.tree.map(jnp.copy, start)  # `run_chunk` donates its runner
         else:  # a copy: the chunks donate the runner, and the trainer may be called again
-            runner = initial_runner(config, jax.tree.map(jnp.copy, initial_params), key)
+            params = jax.tree.map(jnp.copy, program.initial_params)
+            runner = initial_runner(program.config, params, key)
         # Committed to its device(s), as a restored runner is: `jit` keys on committedness, so
         # a fresh and a resumed run then share one compiled chunk instead of compiling twice.
-        if mesh.size > 1:
-            runner = sharding.replicate(runner, mesh)
-        else:
-            runner = jax.device_put(runner, mesh.devices.flat[0])
-        checkpointer = logger = None
-        if out is not None:
-            checkpointer = Checkpointer(
-                checkpoints,
-                keep_last=loop.keep_last,
-                best_metric=loop.best_metric,
-                best_mode=loop.best_mode,
-                config=run_config if run_config is not None else config,
-            )
-            restored = checkpointer.restore_latest(runner) if resume else None
-            if restored is not None:
-                runner = restored.state
-                print(f"resuming from checkpoint step {restored.step} in {checkpoints}", flush=True)
-            elif resume:
-                # A branched run names its start (the seeds of a seed axis share one step).
-                first = None if start is None else int(np.asarray(start.step).flat[0])
-                begin = "starting fresh" if first is None else f"starting from step {first}"
-                print(f"no checkpoint in {checkpoints}: {begin}", flush=True)
-            if sharding.is_writer():  # the other processes of a distributed run log nothing
-                logger = MetricsLogger(
-                    out / "metrics.jsonl",
-                    resume_step=steps_done(runner) if resume else None,
-                    overwrite=not resume,
-                    tensorboard=loop.tensorboard,
-                )
-        history: list[dict] = []
-        if out is not None and resume:  # the validations logged before its checkpoint
-            history = logged_validations(out / "metrics.jsonl", steps_done(runner))
-        progress = Progress(
-            total=total,
-            desc="train",
-            initial=steps_done(runner),
-            disable=None if loop.progress is None else not loop.progress,
+        if program.mesh.size > 1:
+            return sharding.replicate(runner, program.mesh)
+        return jax.device_put(runner, program.mesh.devices.flat[0])
+
+    def _open_outputs(self, resume: bool, start) -> None:
+        """The checkpointer (resuming from its newest intact checkpoint, and saying which) and,
+        on the writer process, the metrics logger."""
+        program, checkpoints = self.program, self.program.checkpoints
+        self.checkpointer = Checkpointer(
+            checkpoints,
+            keep_last=self.loop.keep_last,
+            best_metric=self.loop.best_metric,
+            best_mode=self.loop.best_mode,
+            config=program.run_config,
         )
-        validations: list[Validation] = []  # the last one goes to the result
-
-        def evaluate_now(step: int, phase: str):
-            """`validate` at `step`, as `"split/metric"` values."""
-            validation = validate(
-                step, eval_policy, runner.params, setup, loop, config, device_graphs
+        restored = self.checkpointer.restore_latest(self.runner) if resume else None
+        if restored is not None:
+            self.runner = restored.state
+            print(f"resuming from checkpoint step {restored.step} in {checkpoints}", flush=True)
+        elif resume:
+            # A branched run names its start (the seeds of a seed axis share one step).
+            first = None if start is None else int(np.asarray(start.step).flat[0])
+            begin = "starting fresh" if first is None else f"starting from step {first}"
+            print(f"no checkpoint in {checkpoints}: {begin}", flush=True)
+        if sharding.is_writer():  # the other processes of a distributed run log nothing
+            self.logger = MetricsLogger(
+                program.out / "metrics.jsonl",
+                resume_step=self._step() if resume else None,
+                overwrite=not resume,
+                tensorboard=self.loop.tensorboard,
             )
-            validations[:] = [validation]
-            values = validation.values()
-            record = {"step": step, "phase": phase, **values}
-            history.append(record)
-            if logger is not None:
-                logger.log(step, values, phase=f"{phase}/eval")
-            shown = {k: v for k, v in values.items() if k.endswith(("/sr", "/spl", "/sa"))}
-            progress.write(
-                f"step {step} ({phase}) " + " ".join(f"{k}={v:.3f}" for k, v in shown.items())
-            )
-            return values
 
-        halt: faults.Stopped | None = None  # a signal's stop
-        early = False  # `stop_at` reached
+    def schedule(self) -> TrainResult:
+        """The chunks of each phase, then the stop: a signal's `Stopped`, or the result."""
         try:
             phase_start = 0
-            for phase, iterations in phases:
+            for phase, iterations in self.program.phases:
                 phase_end = phase_start + iterations
-                step = steps_done(runner)
-                while step < phase_end and halt is None and not early:
-                    remaining = np.int32(phase_end - step)
-                    runner, info = chunk_fn(runner, remaining, phase=phase, **chunk_context)
-                    means = chunk_means(sharding.to_host(info), multi)
-                    new_step = steps_done(runner)
-                    progress.update(
-                        new_step - step, loss=means["loss"], reward=means["reward"], sr=means["sr"]
-                    )
-                    if logger is not None:
-                        logger.log(new_step, means, phase=phase)
-                    crossed_eval = (new_step // loop.eval_every) > (step // loop.eval_every)
-                    crossed_save = (new_step // loop.save_every) > (step // loop.save_every)
-                    step = new_step
-                    values = None
-                    if crossed_eval or step == phase_end:
-                        values = evaluate_now(step, phase)
-                    # Every process stops at the same step (one tiny all-gather per chunk).
-                    signum = sharding.process_max(stop.signal or 0)
-                    if checkpointer is not None and (values is not None or crossed_save or signum):
-                        checkpointer.save(step, runner, metrics=values)
-                    halt = faults.Stopped(step, signum) if signum else None
-                    early = stop_at is not None and step >= stop_at
+                step = self._step()
+                while step < phase_end and self.halt is None and not self.early:
+                    step = self._chunk(phase, step, phase_end)
                 phase_start = phase_end
         except BaseException:
-            _close(progress, logger, checkpointer, quietly=True)  # keep the error on its way
+            _close(self.progress, self.logger, self.checkpointer, quietly=True)  # keep the error
             raise
-        _close(progress, logger)
-        if halt is not None:
-            _close(checkpointer)
-            if sharding.is_writer():
-                print(
-                    f"stopped at step {halt.step} ({halt.signal.name}): resume with {resume_text}",
-                    flush=True,
-                )
-            raise halt
-        if history and loop.summary and not early:
-            print(summary_table(history), flush=True)
-        last = validations[-1] if validations else None
-        return _result(runner, graphdef, history, checkpointer, out, started, last)
+        _close(self.progress, self.logger)
+        if self.halt is not None:
+            self._stop_on_signal()
+        if self.history and self.loop.summary and not self.early:
+            print(summary_table(self.history), flush=True)
+        return _result(
+            self.runner,
+            self.program.graphdef,
+            self.history,
+            self.checkpointer,
+            self.program.out,
+            self.started,
+            self.last_validation,
+        )
 
-    return Trainer(
-        run=sharding.on_mesh(mesh, train),
-        graphdef=graphdef,
-        initial_params=initial_params,
-        eval_policy=eval_policy,
-    )
+    def _chunk(self, phase: str, step: int, phase_end: int) -> int:
+        """One chunk of updates, its log line, and the validation, checkpoint and stop it makes
+        due: validation every `eval_every` iterations and at the phase end, a checkpoint at each
+        validation, every `save_every` iterations and on a stop signal. Returns the new step."""
+        program, loop = self.program, self.loop
+        remaining = np.int32(phase_end - step)
+        self.runner, info = program.chunk(
+            self.runner, remaining, phase=phase, **program.chunk_context
+        )
+        means = chunk_means(sharding.to_host(info), program.seeds)
+        new_step = self._step()
+        self.progress.update(
+            new_step - step, loss=means["loss"], reward=means["reward"], sr=means["sr"]
+        )
+        if self.logger is not None:
+            self.logger.log(new_step, means, phase=phase)
+        crossed_eval = (new_step // loop.eval_every) > (step // loop.eval_every)
+        crossed_save = (new_step // loop.save_every) > (step // loop.save_every)
+        values = None
+        if crossed_eval or new_step == phase_end:
+            values = self._validate(new_step, phase)
+        # Every process stops at the same step (one tiny all-gather per chunk).
+        signum = sharding.process_max(self.stop.signal or 0)
+        if self.checkpointer is not None and (values is not None or crossed_save or signum):
+            self.checkpointer.save(new_step, self.runner, metrics=values)
+        self.halt = faults.Stopped(new_step, signum) if signum else None
+        self.early = self.stop_at is not None and new_step >= self.stop_at
+        return new_step
+
+    def _validate(self, step: int, phase: str) -> dict[str, float]:
+        """`validate` at `step`, logged, shown and kept in the history; its `"split/metric"`
+        values."""
+        program = self.program
+        validation = validate(
+            step,
+            program.eval_policy,
+            self.runner.params,
+            program.setup,
+            self.loop,
+            program.config,
+            program.chunk_context["graphs"],
+        )
+        self.last_validation = validation
+        values = validation.values()
+        self.history.append({"step": step, "phase": phase, **values})
+        if self.logger is not None:
+            self.logger.log(step, values, phase=f"{phase}/eval")
+        shown = {k: v for k, v in values.items() if k.endswith(("/sr", "/spl", "/sa"))}
+        self.progress.write(
+            f"step {step} ({phase}) " + " ".join(f"{k}={v:.3f}" for k, v in shown.items())
+        )
+        return values
+
+    def _stop_on_signal(self):
+        """Closes the checkpointer, says how to resume and raises the signal's `Stopped`."""
+        _close(self.checkpointer)
+        if sharding.is_writer():
+            print(
+                f"stopped at step {self.halt.step} ({self.halt.signal.name}): resume with "
+                f"{self.program.resume_text}",
+                flush=True,
+            )
+        raise self.halt
+
+    def _step(self) -> int:
+        return steps_done(self.runner)
 
 
 def stack_seeds(trees: Sequence[Any]):

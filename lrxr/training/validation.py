@@ -14,7 +14,7 @@ from __future__ import annotations
 import dataclasses
 from collections.abc import Mapping, Sequence
 from pathlib import Path
-from typing import TYPE_CHECKING, Any
+from typing import Any
 
 import jax
 import numpy as np
@@ -22,10 +22,8 @@ import numpy as np
 from lrxr import evaluation, sharding
 from lrxr.metrics_log import read_jsonl
 from lrxr.tables import format_table
+from lrxr.training.setup import LoopConfig, TrainSetup
 from lrxr.training.updates import TrainConfig
-
-if TYPE_CHECKING:  # the loop imports this module; these are for the annotations only
-    from lrxr.training.loop import LoopConfig, TrainSetup
 
 __all__ = [
     "SUMMARY_METRICS",
