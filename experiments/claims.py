@@ -1,8 +1,8 @@
 """The claims of the paper's section 6.2 as data, and their verdicts on our table runs.
 
-    python -m experiments.claims --table2 experiments/results/table2 \\
-        --table3 experiments/results/table3 [--table3-sub4 DIR] --out DIR [--draws 4000] \\
-        [--seed 0]
+    python -m experiments.claims --table2 experiments/results/table2_il3000 \\
+        --table3 experiments/results/table3_il3000_rl1500 [--table3-sub4 DIR] --out DIR \\
+        [--draws 4000] [--seed 0]
 
 Each `Claim` is a set of comparisons "model a beats model b on a val_unseen metric" (or, for
 Table 2's #4, "a is no better than b") with the paper's difference for each, computed from its

@@ -46,6 +46,7 @@ def format_table(
     float_format: str | Callable[[float], str] = ".3f",
     headers: Mapping[str, str] | None = None,
     int_format: str = "",
+    right: Sequence[str] = (),
 ) -> str:
     """Renders rows as a Markdown pipe table: number columns right-aligned, text left-aligned.
 
@@ -63,6 +64,8 @@ def format_table(
         precision that depends on the value). NaN shows as `nan`.
       headers: display names for some columns (default: the key).
       int_format: a `format` spec for ints, e.g. `","` for thousands separators.
+      right: columns to right-align even though they hold text (numbers already formatted,
+        e.g. `"61.2 ± 4.2"`).
 
     Returns:
       The table as one string without a trailing newline.
@@ -75,7 +78,9 @@ def format_table(
     names = [(headers or {}).get(c, str(c)) for c in columns]
     values = [[_plain(row.get(c)) for c in columns] for row in rows]
     align = [
-        "right" if all(_is_number(r[i]) or r[i] is None for r in values) else "left"
+        "right"
+        if columns[i] in right or all(_is_number(r[i]) or r[i] is None for r in values)
+        else "left"
         for i in range(len(columns))
     ]
     cells = [[_cell(v, float_format, int_format) for v in r] for r in values]

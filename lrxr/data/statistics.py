@@ -12,7 +12,7 @@ punctuation mark as a token; R2R's published "29 words per instruction" (Anderso
 2018) is this count (29.4 on R2R train, against 26.3 words).
 
 Print the table for the real R2R and FG-R2R files with
-`python -c "from lrxr.data.statistics import main; main()" [DATA_DIR]` (default:
+`python -c "from lrxr.data.statistics import main; main()" [DATA_DIR] [--json PATH]` (default:
 `lrxr.data.location.find_data_dir()`: `$LRXR_DATA_DIR`, else `../shared/data` beside the
 repository). `python -m lrxr.data.statistics` works too, with a harmless runpy warning since
 `lrxr.data` imports it.
@@ -21,6 +21,7 @@ repository). `python -m lrxr.data.statistics` works too, with a harmless runpy w
 from __future__ import annotations
 
 import dataclasses
+import json
 import math
 import re
 import sys
@@ -28,6 +29,7 @@ import unicodedata
 from collections.abc import Mapping, Sequence
 from pathlib import Path
 
+from lrxr import faults
 from lrxr.data.episode import Episode
 from lrxr.data.fgr2r import load_fgr2r
 from lrxr.data.location import DATA_DIR_ENV, NO_DATA_MESSAGE, find_data_dir
@@ -155,8 +157,17 @@ def format_statistics_table(rows: Sequence[SplitStatistics]) -> str:
 
 
 def main(argv: Sequence[str] | None = None) -> int:
-    """Prints Table 1 statistics of the real R2R and FG-R2R splits found under a data dir."""
+    """Prints Table 1 statistics of the real R2R and FG-R2R splits found under a data dir;
+    `--json PATH` also writes them there (NaN as null), e.g. for the docs' renderer."""
     argv = list(sys.argv[1:] if argv is None else argv)
+    json_path = None
+    if "--json" in argv:
+        at = argv.index("--json")
+        if at + 1 >= len(argv):
+            print("--json needs a PATH", file=sys.stderr)
+            return 2
+        json_path = Path(argv[at + 1])
+        del argv[at : at + 2]
     data_dir = Path(argv[0]) if argv else find_data_dir()
     if data_dir is None:
         print(f"{NO_DATA_MESSAGE}, or pass DATA_DIR", file=sys.stderr)
@@ -176,7 +187,14 @@ def main(argv: Sequence[str] | None = None) -> int:
             file=sys.stderr,
         )
         return 1
-    print(format_statistics_table(dataset_statistics(splits)))
+    rows = dataset_statistics(splits)
+    print(format_statistics_table(rows))
+    if json_path is not None:
+        records = [
+            {k: None if isinstance(v, float) and math.isnan(v) else v for k, v in r.items()}
+            for r in map(dataclasses.asdict, rows)
+        ]
+        faults.write_atomic(json_path, json.dumps(records, indent=1) + "\n", what="statistics")
     return 0
 
 

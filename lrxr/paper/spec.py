@@ -45,7 +45,8 @@ class TableConfig:
     # The quickstart's follower; `vocab_size`, `feature_size`, `angle_size` come from the data.
     policy: PolicyConfig = CPU_POLICY
     # The quickstart's optimisation at a schedule that fits the 2-hour budget of Tables 3 + 4
-    # with 3 seeds on a 2-core CPU (see the README's paper-tables section).
+    # with 3 seeds on a 2-core CPU (why: experiments/results/archive/table3_il400_rl200/COMMAND.md;
+    # the committed tables ran at the learning curves' schedule, docs/paper/tables.md).
     train: TrainConfig = dataclasses.replace(
         CPU_TRAIN,
         seeds=3,
