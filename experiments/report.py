@@ -273,14 +273,20 @@ def claims(folder: str, results: Path, *, hypotheses: bool = False) -> str:
     return _table(rows, ["claim", "comparison", "metric", "paper", "ours [95% CI]", "verdict"])
 
 
-def claim_verdicts(folder: str, results: Path) -> str:
-    """One line per claim: its statement and its verdict."""
+def claim_verdicts(folder: str, results: Path, *, statements: bool = False) -> str:
+    """One line per claim: its table and verdict (and, with `statements`, what it says)."""
     data = _read(results, f"{folder}/claims.json")
     rows = [
-        {"claim": c["name"], "table": c["table"], "verdict": c["verdict"]}
+        {
+            "claim": c["name"],
+            "table": c["table"],
+            "statement": c["statement"],
+            "verdict": c["verdict"],
+        }
         for c in _field(data, "claims", file=f"{folder}/claims.json")
     ]
-    return _table(rows, ["claim", "table", "verdict"])
+    columns = ["claim", "table", *(["statement"] if statements else []), "verdict"]
+    return _table(rows, columns)
 
 
 def orderings(folder: str, results: Path) -> str:
@@ -577,6 +583,7 @@ TABLES: dict[str, Callable[[Path], str]] = {
         "claims_il3000_rl1500_unseen1000", r, hypotheses=True
     ),
     "claim-verdicts": lambda r: claim_verdicts("claims_il3000_rl1500", r),
+    "claim-statements": lambda r: claim_verdicts("claims_il3000_rl1500", r, statements=True),
     "orderings": lambda r: orderings("claims_il3000_rl1500", r),
     "orderings-unseen1000": lambda r: orderings("claims_il3000_rl1500_unseen1000", r),
     "curves": curves,
