@@ -6,9 +6,9 @@ from __future__ import annotations
 import jax
 
 from experiments import r2r
+from lrxr.data.batching import make_batch
 from lrxr.experiment_data import assemble, open_real
 from lrxr.training import updates as train_lib
-from lrxr.data.batching import make_batch
 
 __all__ = ["r2r_data"]
 

@@ -102,8 +102,12 @@ def worker(iterations: int, phases: list[str], size: str) -> None:
 class Worker:
     """One side's worker process (`PYTHONPATH` = its checkout)."""
 
-    def __init__(self, checkout: Path, iterations: int, phases: list[str], size: str):
+    def __init__(
+        self, checkout: Path, iterations: int, phases: list[str], size: str, xla_flags=None
+    ):
         env = dict(os.environ, PYTHONPATH=str(checkout))
+        if xla_flags is not None:
+            env["XLA_FLAGS"] = f"{env.get('XLA_FLAGS', '')} {xla_flags}".strip()
         command = [sys.executable, str(HERE / "paired.py"), "--worker", "--size", size]
         command += ["--iterations", str(iterations), "--phases", ",".join(phases)]
         self.process = subprocess.Popen(
@@ -140,6 +144,11 @@ def main() -> None:
     parser.add_argument("--rounds", type=int, default=4, help="timed chunks per side and phase")
     parser.add_argument("--json", help="write the rows here")
     parser.add_argument("--size", choices=SIZES, default="quickstart", help="the model and data")
+    parser.add_argument(
+        "--candidate-xla-flags",
+        help="XLA_FLAGS added for the candidate's worker only (e.g. with the baseline the same "
+        "checkout: what a flag alone does)",
+    )
     parser.add_argument("--worker", action="store_true", help=argparse.SUPPRESS)
     args = parser.parse_args()
     phases = [p for p in args.phases.split(",") if p]
@@ -152,8 +161,10 @@ def main() -> None:
     sides = {"candidate": HERE.parent}
     if args.baseline_checkout is not None:
         sides = {"baseline": args.baseline_checkout.resolve(), **sides}
+    flags = {"candidate": args.candidate_xla_flags}
     workers = {
-        name: Worker(path, args.iterations, phases, args.size) for name, path in sides.items()
+        name: Worker(path, args.iterations, phases, args.size, flags.get(name))
+        for name, path in sides.items()
     }
     ready = {name: w.ready() for name, w in workers.items()}
     load = os.getloadavg()[0]
@@ -204,7 +215,8 @@ def main() -> None:
                 row["median_speedup"] = statistics.median(rounds)
                 row["speedup_range"] = [min(rounds), max(rounds)]
             rows.append(row)
-    columns = ["size", "phase", "side", "s_per_update", "episodes_per_s", "gflop_per_update", "gflops"]
+    columns = ["size", "phase", "side", "s_per_update", "episodes_per_s", "gflop_per_update"]
+    columns += ["gflops"]
     columns += ["shape_gflops", "peak_gflops", "fraction_of_peak", "fraction_of_shape_rate"]
     columns += ["speedup", "median_speedup", "cpu_speedup"] if "baseline" in sides else []
     print_table(rows, [*columns, "loss", "load_1m"])

@@ -151,6 +151,33 @@ def load_world(config: QuickstartConfig, log):
     return root, graphs, features, splits
 
 
+def training_setup(config: QuickstartConfig, log):
+    """`(config, setup, world root, splits)` of a quickstart run: the world, its sub +
+    synthesized + complete training pairs mixed by `config.weights`, and `config` with the
+    policy sizes the data decides (what `config.json` saves)."""
+    root, graphs, features, splits = load_world(config, log)
+    train_eps = splits["train"]
+    sources = {
+        "sub": sub_pairs(train_eps, graphs=graphs),
+        "synthesized": synthesized_pairs(train_eps, graphs=graphs),
+        "complete": complete_pairs(train_eps),
+    }
+    data = assemble(
+        graphs=graphs,
+        features=features,
+        sources=sources,
+        validation={"val_seen": splits["val_seen"], "val_unseen": splits["val_unseen"]},
+        instructions=[e.instruction for e in train_eps],
+        policy=config.policy,
+        angle_repeat=config.train.angle_repeat,
+        min_word_count=config.min_word_count,
+        log=log,
+    )
+    config = dataclasses.replace(config, policy=data.policy_config)
+    setup = data.setup(weights=dict(zip(sources, config.weights, strict=True)))
+    return config, setup, root, splits
+
+
 def results_table(results: dict) -> str:
     rows = []
     for split, agents in results.items():
@@ -207,27 +234,7 @@ def run(
     if config.loop.distributed:  # before anything touches a device
         sharding.initialize()
     out.mkdir(parents=True, exist_ok=True)
-    root, graphs, features, splits = load_world(config, say)
-    train_eps = splits["train"]
-    sources = {
-        "sub": sub_pairs(train_eps, graphs=graphs),
-        "synthesized": synthesized_pairs(train_eps, graphs=graphs),
-        "complete": complete_pairs(train_eps),
-    }
-    data = assemble(
-        graphs=graphs,
-        features=features,
-        sources=sources,
-        validation={"val_seen": splits["val_seen"], "val_unseen": splits["val_unseen"]},
-        instructions=[e.instruction for e in train_eps],
-        policy=config.policy,
-        angle_repeat=config.train.angle_repeat,
-        min_word_count=config.min_word_count,
-        log=say,
-    )
-    config = dataclasses.replace(config, policy=data.policy_config)  # config.json: real sizes
-    setup = data.setup(weights=dict(zip(sources, config.weights, strict=True)))
-
+    config, setup, root, splits = training_setup(config, say)
     train = make_train(
         config.train,
         setup,
