@@ -34,7 +34,6 @@ import numpy as np
 
 from lrxr import alignment
 from lrxr.alignment import agreement
-from lrxr.alignment.weights import FIT_EPOCHS
 from lrxr.config import ConfigError, cli, usage_error, writable_dir
 from lrxr.data import load_fgr2r
 from lrxr.data.location import NO_DATA_MESSAGE, find_data_dir
@@ -43,6 +42,7 @@ from lrxr.tables import format_table
 
 SPLITS = ("train", "val_seen", "val_unseen")
 HUMAN_SPLITS = ("val_seen", "val_unseen")
+FOLDS = 5
 MARKERS = ("<!-- alignment:start -->", "<!-- alignment:end -->")
 
 
@@ -121,6 +121,22 @@ def _cuts(episodes, graphs, rng) -> dict[str, agreement.Agreement]:
     }
 
 
+def _cross_validated(episodes, graphs) -> dict:
+    """The aligner's agreement on val_seen when each fold of paths (`path_id % FOLDS`) is cut
+    with weights fitted on the other folds: a val_seen figure not measured on its own fit."""
+    total = agreement.NO_AGREEMENT
+    for fold in range(FOLDS):
+        train = [e for e in episodes if e.path_id % FOLDS != fold]
+        weights = alignment.fit_fgr2r_weights(train, graphs)
+        for episode in (e for e in episodes if e.path_id % FOLDS == fold):
+            positions = alignment.path_positions(graphs, episode.scan, episode.path)
+            chunks = alignment.align_sub_paths(
+                episode.sub_instructions, positions, episode.heading, weights=weights
+            )
+            total += agreement.same_subs_agreement(chunks, alignment.human_chunks(episode))
+    return total.summary() | {"folds": FOLDS}
+
+
 def _align_split(args: Args, split: str, graphs) -> dict:
     """Writes the aligned FG-R2R file of one R2R split, reads it back, returns its record."""
     started = time.perf_counter()
@@ -154,12 +170,7 @@ def run(args: Args) -> dict:
         ]
         for s in HUMAN_SPLITS
     }
-    refit = alignment.fit_fgr2r_weights(
-        human["val_seen"],
-        graphs,
-        initial=alignment.weight_vector(alignment.PROPORTIONAL_WEIGHTS),
-        epochs=FIT_EPOCHS,
-    )
+    refit = alignment.fit_fgr2r_weights(human["val_seen"], graphs)
     committed = alignment.weight_vector()
     rng = np.random.default_rng(args.seed)
     results = {
@@ -167,6 +178,7 @@ def run(args: Args) -> dict:
         "weights": dict(zip(alignment.FEATURES, committed.tolist(), strict=True)),
         "refit_matches_committed": bool(np.array_equal(np.round(refit, 4), committed)),
         "agreement": {s: _cuts(episodes, graphs, rng) for s, episodes in human.items()},
+        "val_seen_cross_validated": _cross_validated(human["val_seen"], graphs),
         "human_statistics": {s: alignment.cut_statistics(e) for s, e in human.items()},
         "aligned": {s: _align_split(args, s, graphs) for s in SPLITS},
     }
@@ -183,24 +195,36 @@ METHODS = {
 }
 
 
+def _agreement_row(split: str, subs: str, method: str, summary: dict) -> dict:
+    return {
+        "split": split,
+        "sub-instructions": subs,
+        "cut": method,
+        "boundaries": summary["boundaries"],
+        "exact": summary["exact"],
+        "within one": summary["within_one"],
+        "mean IoU": summary["iou"],
+    }
+
+
 def render_tables(results: dict) -> str:
     """The agreement, splitter and statistics tables (Markdown) of a results JSON."""
     rows = []
     for split in HUMAN_SPLITS:
         for name, (subs, method) in METHODS.items():
-            row = results["agreement"][split][name]
+            if split == "val_seen" and name == "aligner":
+                folds = results["val_seen_cross_validated"]
+                rows.append(
+                    _agreement_row(
+                        f"val_seen ({folds['folds']}-fold cross-validated)",
+                        subs,
+                        "aligner (weights fitted on the other folds)",
+                        folds,
+                    )
+                )
             tuned = split == "val_seen" and name.endswith("aligner")
-            rows.append(
-                {
-                    "split": split + (" (tuned on)" if tuned else ""),
-                    "sub-instructions": subs,
-                    "cut": method,
-                    "boundaries": row["boundaries"],
-                    "exact": row["exact"],
-                    "within one": row["within_one"],
-                    "mean IoU": row["iou"],
-                }
-            )
+            label = split + (" (tuned on)" if tuned else "")
+            rows.append(_agreement_row(label, subs, method, results["agreement"][split][name]))
     splitter = [
         {"split": s + (" (rules written on)" if s == "val_seen" else "")}
         | {k: results["agreement"][s]["splitter"][k] for k in ("instructions", "same_count")}

@@ -11,8 +11,8 @@ The features compare the proportional prior (a sub-instruction's share of the wo
 its share of the viewpoints and metres) with what the graph shows: the turn words of a
 sub-instruction against the path's turns where its sub-path starts, inside it and where it
 ends, "stairs" against edges that climb, "stop" / "wait" against a one-viewpoint sub-path.
-The weights are learnt by the averaged structured perceptron (Collins, EMNLP 2002) over
-human-annotated cuts (`fit_weights`).
+The weights are learnt by the averaged structured perceptron (Collins, EMNLP 2002) with
+loss-augmented decoding over human-annotated cuts (`fit_weights`).
 """
 
 from __future__ import annotations
@@ -45,6 +45,8 @@ _CUE = {name: i for i, name in enumerate(CUES)}
 FEATURES = (
     "boundary_offset",  # |e - cumulative word share * (n - 1)|, all but the last
     "boundary_offset_sq",
+    "boundary_signed_offset",  # e - cumulative word share * (n - 1), all but the last
+    "boundary_place",  # e / (n - 1), all but the last
     "length_offset",  # |e - s - word share * (n - 1)|
     "metre_offset",  # |metres share - word share|
     "single",  # e == s
@@ -76,6 +78,10 @@ FEATURES = (
     "single_words",  # e == s times log(words)
     "up_down_matches",  # "up" on a rising or "down" on a falling sub-path
     "up_down_opposite",
+    "first_one_edge",
+    "last_one_edge",
+    "smoothed_offset",  # |e - cumulative share of (words + 2) * (n - 1)|, all but the last
+    "long_words_edges",  # "until", "end", "all the way", "down the hall": edges of the sub-path
 )
 
 
@@ -105,6 +111,7 @@ def chunk_features(sub_instructions: Sequence[str], geometry: PathGeometry) -> n
     counts = np.array([max(1, len(sentence_words(t))) for t in sub_instructions], np.float64)
     share = counts / counts.sum()
     cumulative = np.cumsum(share)
+    smoothed = np.cumsum(counts + 2) / (counts + 2).sum()
     cues = np.stack([cue_vector(t) for t in sub_instructions])  # [K, C]
     k = np.arange(len(sub_instructions))[:, None, None]
     s = np.arange(n)[None, :, None]
@@ -141,6 +148,8 @@ def chunk_features(sub_instructions: Sequence[str], geometry: PathGeometry) -> n
     features = [
         (1 - last) * np.abs(e - cumulative[:, None, None] * (n - 1)),
         (1 - last) * (e - cumulative[:, None, None] * (n - 1)) ** 2,
+        (1 - last) * (e - cumulative[:, None, None] * (n - 1)),
+        (1 - last) * e / (n - 1),
         np.abs(e - s - share[:, None, None] * (n - 1)),
         np.abs((metres[e] - metres[s]) / max(metres[-1], 1e-6) - share[:, None, None]),
         single + 0 * k,
@@ -172,6 +181,10 @@ def chunk_features(sub_instructions: Sequence[str], geometry: PathGeometry) -> n
         single * np.log(counts)[:, None, None],
         cue("up") * (rise > STAIR_RISE) + cue("down") * (rise < -STAIR_RISE),
         cue("up") * (rise < -STAIR_RISE) + cue("down") * (rise > STAIR_RISE),
+        first * (e == s + 1),
+        last * (e == s + 1),
+        (1 - last) * np.abs(e - smoothed[:, None, None] * (n - 1)),
+        cue("far") * (e - s),
     ]
     stacked = np.stack(np.broadcast_arrays(*features), axis=-1).astype(np.float32)
     return np.where((s <= e)[..., None], stacked, 0.0).astype(np.float32)
@@ -217,6 +230,7 @@ def fit_weights(
     *,
     initial: np.ndarray,
     epochs: int = 10,
+    margin: float = 0.0,
 ) -> np.ndarray:
     """Averaged structured-perceptron weights (deterministic: examples in the given order).
 
@@ -224,6 +238,9 @@ def fit_weights(
       examples: `(chunk_features, human cut)` pairs, the cut as 0-based inclusive ranges.
       initial: `[F]` starting weights (e.g. the proportional prior alone).
       epochs: passes over `examples`.
+      margin: loss-augmented decoding (Taskar et al., NeurIPS 2003): while fitting, a cut scores
+        `margin` more for each boundary it puts off the human one, so the weights learn to
+        beat the human cut's rivals by a margin that grows with their error.
 
     Returns:
       `[F]` float64 weights: the average of the weights after every example of every epoch.
@@ -233,7 +250,11 @@ def fit_weights(
     steps = 0
     for _ in range(epochs):
         for features, cut in examples:
-            predicted = align_chunks(features, weights)
+            ends = np.array([e for _, e in cut])
+            # Loss-augmented decoding: every boundary off the human one earns `margin`.
+            loss = margin * (np.arange(features.shape[2])[None, :] != ends[:, None])
+            loss[-1] = 0.0
+            predicted = _viterbi(features @ weights + loss[:, None, :])
             if predicted != list(map(tuple, cut)):
                 weights += cut_score(features, cut) - cut_score(features, predicted)
             total += weights

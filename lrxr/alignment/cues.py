@@ -42,6 +42,7 @@ CUES: dict[str, frozenset[str]] = {
     "stop": frozenset(
         {"stop", "wait", "stand", "halt", "remain", "stay", "done", "finish", "destination"}
     ),
+    "far": frozenset({"until", "end", "way", "hall", "hallway", "corridor", "across"}),
     "motion": frozenset(
         {
             "walk",

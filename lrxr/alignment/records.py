@@ -16,10 +16,12 @@ import numpy as np
 from lrxr.alignment.aligner import align_sub_paths, chunk_features, fit_weights
 from lrxr.alignment.cues import path_geometry, sentence_words
 from lrxr.alignment.splitter import split_instruction
+from lrxr.alignment.weights import FIT_EPOCHS, FIT_MARGIN, PROPORTIONAL_WEIGHTS, weight_vector
 
 __all__ = [
     "aligned_record",
     "cut_statistics",
+    "fgr2r_examples",
     "fit_fgr2r_weights",
     "human_chunks",
     "path_positions",
@@ -55,9 +57,9 @@ def human_chunks(episode) -> list[list[int]]:
     return chunks
 
 
-def fit_fgr2r_weights(episodes, graphs, *, initial: np.ndarray, epochs: int) -> np.ndarray:
-    """`aligner.fit_weights` on annotated FG-R2R episodes (in their order): their
-    sub-instructions, paths and human cuts."""
+def fgr2r_examples(episodes, graphs) -> list[tuple[np.ndarray, list[tuple[int, int]]]]:
+    """`(chunk_features, human cut as 0-based ranges)` of annotated FG-R2R episodes, in order:
+    the examples of `aligner.fit_weights`."""
     examples = []
     for episode in episodes:
         geometry = path_geometry(
@@ -65,7 +67,18 @@ def fit_fgr2r_weights(episodes, graphs, *, initial: np.ndarray, epochs: int) -> 
         )
         cut = [(s - 1, e - 1) for s, e in human_chunks(episode)]
         examples.append((chunk_features(episode.sub_instructions, geometry), cut))
-    return fit_weights(examples, initial=initial, epochs=epochs)
+    return examples
+
+
+def fit_fgr2r_weights(episodes, graphs) -> np.ndarray:
+    """`aligner.fit_weights` on annotated FG-R2R episodes (in their order), from
+    `weights.PROPORTIONAL_WEIGHTS` with `weights.FIT_EPOCHS` and `weights.FIT_MARGIN`."""
+    return fit_weights(
+        fgr2r_examples(episodes, graphs),
+        initial=weight_vector(PROPORTIONAL_WEIGHTS),
+        epochs=FIT_EPOCHS,
+        margin=FIT_MARGIN,
+    )
 
 
 def aligned_record(
