@@ -127,8 +127,11 @@ def _cross_validated(episodes, graphs) -> dict:
     total = agreement.NO_AGREEMENT
     for fold in range(FOLDS):
         train = [e for e in episodes if e.path_id % FOLDS != fold]
+        held_out = [e for e in episodes if e.path_id % FOLDS == fold]
+        if not train or not held_out:  # a tiny data set: nothing to fit on or to score
+            continue
         weights = alignment.fit_fgr2r_weights(train, graphs)
-        for episode in (e for e in episodes if e.path_id % FOLDS == fold):
+        for episode in held_out:
             positions = alignment.path_positions(graphs, episode.scan, episode.path)
             chunks = alignment.align_sub_paths(
                 episode.sub_instructions, positions, episode.heading, weights=weights

@@ -244,7 +244,15 @@ def fit_weights(
 
     Returns:
       `[F]` float64 weights: the average of the weights after every example of every epoch.
+
+    Raises:
+      ValueError: no examples, or fewer than one epoch.
     """
+    if not examples or epochs < 1:
+        raise ValueError(
+            f"fit_weights needs examples and epochs >= 1 (got {len(examples)} "
+            f"examples, {epochs} epochs)"
+        )
     weights = np.asarray(initial, np.float64).copy()
     total = np.zeros_like(weights)
     steps = 0
