@@ -43,6 +43,7 @@ from lrxr.tables import format_table
 SPLITS = ("train", "val_seen", "val_unseen")
 HUMAN_SPLITS = ("val_seen", "val_unseen")
 FOLDS = 5
+GOAL = {"exact": 0.70, "within_one": 0.95}
 MARKERS = ("<!-- alignment:start -->", "<!-- alignment:end -->")
 
 
@@ -210,6 +211,10 @@ def _agreement_row(split: str, subs: str, method: str, summary: dict) -> dict:
     }
 
 
+def _points(share: float) -> str:
+    return f"{100 * share:.1f} points"
+
+
 def render_tables(results: dict) -> str:
     """The agreement, splitter and statistics tables (Markdown) of a results JSON."""
     rows = []
@@ -245,8 +250,22 @@ def render_tables(results: dict) -> str:
         "sub_path_edges_mean": "edges / sub-path",
         "single_viewpoint_share": "one-viewpoint sub-paths",
     }
+    unseen, seen = results["agreement"]["val_unseen"], results["agreement"]["val_seen"]
+    ours, floor = unseen["aligner"], unseen["proportional"]
+    goal = (
+        f"Goal (issue 35): {GOAL['exact']:.0%} exact and {GOAL['within_one']:.0%} within one "
+        f"viewpoint on val_unseen with FG-R2R's sub-instructions. The aligner: "
+        f"{ours['exact']:.1%} exact ({_points(GOAL['exact'] - ours['exact'])} short) and "
+        f"{ours['within_one']:.1%} within one ({_points(GOAL['within_one'] - ours['within_one'])}"
+        f" short), {_points(ours['exact'] - floor['exact'])} and "
+        f"{_points(ours['within_one'] - floor['within_one'])} above the proportional cut; on "
+        f"val_seen {seen['aligner']['exact']:.1%} exact on its own fit, "
+        f"{results['val_seen_cross_validated']['exact']:.1%} cross-validated. The whole "
+        f"command ran in {results['wall_seconds']:.0f} s."
+    )
     return "\n\n".join(
         [
+            goal,
             "Agreement with FG-R2R's human sub-paths (shares of the human boundaries):\n\n"
             + format_table(rows),
             "The splitter against FG-R2R's sub-instructions (boundaries at the same word "
