@@ -9,7 +9,7 @@ from pathlib import Path
 
 import pytest
 
-from experiments.align import MARKERS, main, parse
+from experiments.align import MARKERS, main, parse, render_tables
 from lrxr.data import load_fgr2r
 from lrxr.graphs import load_graphs
 
@@ -93,3 +93,14 @@ def test_a_data_folder_without_r2r_is_an_error_naming_the_file(tmp_path, capsys)
     with pytest.raises(SystemExit):
         parse(["--data", str(tmp_path), "--out", str(tmp_path / "out")])
     assert "--data: no R2R_train.json under" in capsys.readouterr().err
+
+
+RESULTS = Path(__file__).resolve().parents[2] / "experiments" / "results" / "alignment"
+DOCS = Path(__file__).resolve().parents[2] / "docs" / "alignment.md"
+
+
+def test_the_committed_pages_render_the_committed_json():
+    tables = render_tables(json.loads((RESULTS / "alignment.json").read_text()))
+    assert tables in (RESULTS / "ALIGNMENT.md").read_text()
+    page = DOCS.read_text()
+    assert f"{MARKERS[0]}\n\n{tables}\n\n{MARKERS[1]}" in page
