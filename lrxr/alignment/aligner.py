@@ -122,9 +122,6 @@ def chunk_features(sub_instructions: Sequence[str], geometry: PathGeometry) -> n
     stairs_before = np.concatenate([[0.0], np.cumsum(climbing)])
     turns = _turn_classes(geometry.turn)
 
-    def at(values, index):
-        return values[index]
-
     def inside(values):
         """How many of `values` lie strictly between s and e."""
         before = np.concatenate([[0.0], np.cumsum(values)])
@@ -143,50 +140,54 @@ def chunk_features(sub_instructions: Sequence[str], geometry: PathGeometry) -> n
     heights = np.concatenate([[0.0], np.cumsum(geometry.rise)])
     rise = heights[e] - heights[s]
     total_climbs = max(1.0, stairs_before[-1])
-    start_turn = at(any_turn, s)
-    end_turn = np.where(e < n - 1, at(any_turn, e), 0.0)
-    features = [
-        (1 - last) * np.abs(e - cumulative[:, None, None] * (n - 1)),
-        (1 - last) * (e - cumulative[:, None, None] * (n - 1)) ** 2,
-        (1 - last) * (e - cumulative[:, None, None] * (n - 1)),
-        (1 - last) * e / (n - 1),
-        np.abs(e - s - share[:, None, None] * (n - 1)),
-        np.abs((metres[e] - metres[s]) / max(metres[-1], 1e-6) - share[:, None, None]),
-        single + 0 * k,
-        single * stop,
-        single * motion,
-        single * turn_word * (1 - motion),
-        single * first,
-        single * last,
-        single * cue("stairs"),
-        cue("left") * at(turns["left"], s),
-        cue("right") * at(turns["right"], s),
-        cue("around") * at(turns["around"], s),
-        cue("straight") * at(turns["straight"], s),
-        cue("left") * at(turns["right"], s) + cue("right") * at(turns["left"], s),
-        cue("left") * np.minimum(inside(turns["left"]), 1.0),
-        cue("right") * np.minimum(inside(turns["right"]), 1.0),
-        cue("left") * np.where(e < n - 1, at(turns["left"], e), 0.0),
-        cue("right") * np.where(e < n - 1, at(turns["right"], e), 0.0),
-        (1 - turn_word) * inside(any_turn),
-        cue("stairs") * climbs / total_climbs,
-        cue("stairs") * (climbs == 0) * (stairs_before[-1] > 0),
-        (1 - np.maximum.reduce([cue("stairs"), cue("up"), cue("down")])) * climbs,
-        named_turn * ((start_turn + end_turn + inside(any_turn)) == 0),
-        (1 - last) * end_turn,
-        (1 - last) * np.where(e < n - 1, np.abs(geometry.turn[e]) / np.pi, 0.0),
-        (e == s + 1).astype(np.float32) + 0 * k,
-        (e == s + 2).astype(np.float32) + 0 * k,
-        single * (counts <= 3)[:, None, None],
-        single * np.log(counts)[:, None, None],
-        cue("up") * (rise > STAIR_RISE) + cue("down") * (rise < -STAIR_RISE),
-        cue("up") * (rise < -STAIR_RISE) + cue("down") * (rise > STAIR_RISE),
-        first * (e == s + 1),
-        last * (e == s + 1),
-        (1 - last) * np.abs(e - smoothed[:, None, None] * (n - 1)),
-        cue("far") * (e - s),
-    ]
-    stacked = np.stack(np.broadcast_arrays(*features), axis=-1).astype(np.float32)
+    start_turn = any_turn[s]
+    end_turn = np.where(e < n - 1, any_turn[e], 0.0)
+    features = {
+        "boundary_offset": (1 - last) * np.abs(e - cumulative[:, None, None] * (n - 1)),
+        "boundary_offset_sq": (1 - last) * (e - cumulative[:, None, None] * (n - 1)) ** 2,
+        "boundary_signed_offset": (1 - last) * (e - cumulative[:, None, None] * (n - 1)),
+        "boundary_place": (1 - last) * e / (n - 1),
+        "length_offset": np.abs(e - s - share[:, None, None] * (n - 1)),
+        "metre_offset": np.abs(
+            (metres[e] - metres[s]) / max(metres[-1], 1e-6) - share[:, None, None]
+        ),
+        "single": single,
+        "single_stop": single * stop,
+        "single_motion": single * motion,
+        "single_turn_only": single * turn_word * (1 - motion),
+        "single_first": single * first,
+        "single_last": single * last,
+        "single_stairs": single * cue("stairs"),
+        "left_at_start": cue("left") * turns["left"][s],
+        "right_at_start": cue("right") * turns["right"][s],
+        "around_at_start": cue("around") * turns["around"][s],
+        "straight_at_start": cue("straight") * turns["straight"][s],
+        "wrong_side_at_start": cue("left") * turns["right"][s] + cue("right") * turns["left"][s],
+        "left_inside": cue("left") * np.minimum(inside(turns["left"]), 1.0),
+        "right_inside": cue("right") * np.minimum(inside(turns["right"]), 1.0),
+        "left_at_end": cue("left") * np.where(e < n - 1, turns["left"][e], 0.0),
+        "right_at_end": cue("right") * np.where(e < n - 1, turns["right"][e], 0.0),
+        "unnamed_turns_inside": (1 - turn_word) * inside(any_turn),
+        "stairs_share": cue("stairs") * climbs / total_climbs,
+        "stairs_missing": cue("stairs") * (climbs == 0) * (stairs_before[-1] > 0),
+        "unnamed_stairs": (1 - np.maximum.reduce([cue("stairs"), cue("up"), cue("down")])) * climbs,
+        "turn_word_no_turn": named_turn * ((start_turn + end_turn + inside(any_turn)) == 0),
+        "ends_at_turn": (1 - last) * end_turn,
+        "ends_at_turn_size": (1 - last)
+        * np.where(e < n - 1, np.abs(geometry.turn[e]) / np.pi, 0.0),
+        "one_edge": (e == s + 1).astype(np.float32),
+        "two_edges": (e == s + 2).astype(np.float32),
+        "single_short": single * (counts <= 3)[:, None, None],
+        "single_words": single * np.log(counts)[:, None, None],
+        "up_down_matches": cue("up") * (rise > STAIR_RISE) + cue("down") * (rise < -STAIR_RISE),
+        "up_down_opposite": cue("up") * (rise < -STAIR_RISE) + cue("down") * (rise > STAIR_RISE),
+        "first_one_edge": first * (e == s + 1),
+        "last_one_edge": last * (e == s + 1),
+        "smoothed_offset": (1 - last) * np.abs(e - smoothed[:, None, None] * (n - 1)),
+        "long_words_edges": cue("far") * (e - s),
+    }
+    assert tuple(features) == FEATURES  # one expression per named feature
+    stacked = np.stack(np.broadcast_arrays(*(features[f] for f in FEATURES)), axis=-1)
     return np.where((s <= e)[..., None], stacked, 0.0).astype(np.float32)
 
 
