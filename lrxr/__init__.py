@@ -5,6 +5,8 @@ The submodules, each one concept (see docs/architecture.md):
 - `lrxr.graphs`: Matterport3D connectivity graphs as padded tensors, shortest paths, next hops.
 - `lrxr.data`: the `Episode` record, loaders (R2R, RxR, Landmark-RxR, FG-R2R), validation,
   sub / synthesized / complete pairs, vocabulary, batching, dataset statistics.
+- `lrxr.alignment`: fine-grained pairs for any instruction dataset: `split_instruction` into
+  sub-instructions, `align_sub_paths` (a monotone DP cut of the path), agreement with FG-R2R.
 - `lrxr.features`: panoramic feature tables (TSV, HDF5, geometric), angle features.
 - `lrxr.env`: the pure functional environment (reset / step / observe / teacher).
 - `lrxr.metrics`, `lrxr.rewards`: jitted DTW family, SR, SPL, CLS; goal, fidelity and focal
@@ -30,6 +32,7 @@ import importlib
 __version__ = "0.1.0"
 
 __all__ = [
+    "alignment",
     "baselines",
     "checkpoint",
     "config",
