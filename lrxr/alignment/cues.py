@@ -24,61 +24,32 @@ __all__ = [
     "cue_vector",
     "path_geometry",
     "sentence_words",
+    "word_set",
 ]
 
 _WORD = re.compile(r"[a-z0-9]+(?:'[a-z]+)?")
 
+
+def word_set(text: str) -> frozenset[str]:
+    """The whitespace-separated words of `text` (keeps long word lists short to read)."""
+    return frozenset(text.split())
+
+
 CUES: dict[str, frozenset[str]] = {
-    "left": frozenset({"left", "leftmost", "lefthand"}),
-    "right": frozenset({"right", "rightmost", "righthand"}),
-    "around": frozenset({"around", "180", "u", "backwards", "behind"}),
-    "straight": frozenset({"straight", "forward", "ahead", "forwards"}),
-    "turn": frozenset({"turn", "turning", "turned", "veer", "bear", "make", "take", "hang"}),
-    "stairs": frozenset(
-        {"stair", "stairs", "staircase", "stairway", "step", "steps", "flight", "landing"}
-    ),
-    "up": frozenset({"up", "upstairs", "ascend", "climb", "top"}),
-    "down": frozenset({"down", "downstairs", "descend", "bottom"}),
-    "stop": frozenset(
-        {"stop", "wait", "stand", "halt", "remain", "stay", "done", "finish", "destination"}
-    ),
-    "far": frozenset({"until", "end", "way", "hall", "hallway", "corridor", "across"}),
-    "motion": frozenset(
-        {
-            "walk",
-            "go",
-            "head",
-            "continue",
-            "proceed",
-            "move",
-            "exit",
-            "enter",
-            "pass",
-            "follow",
-            "cross",
-            "leave",
-            "keep",
-            "travel",
-            "through",
-            "into",
-            "past",
-            "out",
-            "walking",
-            "going",
-            "heading",
-            "continuing",
-            "across",
-            "along",
-            "toward",
-            "towards",
-            "until",
-            "till",
-            "get",
-            "reach",
-            "approach",
-            "come",
-            "step",
-        }
+    "left": word_set("left leftmost lefthand"),
+    "right": word_set("right rightmost righthand"),
+    "around": word_set("around 180 u backwards behind"),
+    "straight": word_set("straight forward ahead forwards"),
+    "turn": word_set("turn turning turned veer bear make take hang"),
+    "stairs": word_set("stair stairs staircase stairway step steps flight landing"),
+    "up": word_set("up upstairs ascend climb top"),
+    "down": word_set("down downstairs descend bottom"),
+    "stop": word_set("stop wait stand halt remain stay done finish destination"),
+    "far": word_set("until end way hall hallway corridor across"),
+    "motion": word_set(
+        "walk go head continue proceed move exit enter pass follow cross leave keep travel "
+        "through into past out walking going heading continuing across along toward towards "
+        "until till get reach approach come step"
     ),
 }
 """Word classes of the cue vector, in its order."""

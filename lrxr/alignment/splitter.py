@@ -15,68 +15,24 @@ from __future__ import annotations
 
 import re
 
+from lrxr.alignment.cues import word_set
+
 __all__ = ["ACTION_VERBS", "split_instruction"]
 
-ACTION_VERBS = frozenset(
-    {
-        "walk",
-        "go",
-        "turn",
-        "stop",
-        "wait",
-        "take",
-        "make",
-        "enter",
-        "exit",
-        "head",
-        "continue",
-        "proceed",
-        "climb",
-        "ascend",
-        "descend",
-        "pass",
-        "follow",
-        "cross",
-        "leave",
-        "keep",
-        "move",
-        "veer",
-        "bear",
-        "stand",
-        "stay",
-        "travel",
-        "step",
-        "hang",
-        "walking",
-        "going",
-        "turning",
-        "stopping",
-        "waiting",
-        "exiting",
-        "entering",
-        "heading",
-        "continuing",
-        "proceeding",
-        "climbing",
-        "descending",
-        "passing",
-        "following",
-        "come",
-        "face",
-        "circle",
-        "remain",
-        "pause",
-        "halt",
-        "stopp",
-        "navigate",
-    }
+
+ACTION_VERBS = word_set(
+    "walk go turn stop wait take make enter exit head continue proceed climb ascend "
+    "descend pass follow cross leave keep move veer bear stand stay travel step hang "
+    "walking going turning stopping waiting exiting entering heading continuing "
+    "proceeding climbing descending passing following come face circle remain pause halt "
+    "navigate"
 )
 """Words that start a new action (lower case)."""
 
 _SENTENCE_END = re.compile(r"[.!?;]+")
 _PIECE = re.compile(r",|\b(?:and|then)\b", re.IGNORECASE)
 _WORD = re.compile(r"[A-Za-z0-9']+")
-_LEAD_INS = frozenset({"then", "and", "you", "once", "now", "will", "should", "finally", "again"})
+_LEAD_INS = word_set("then and you once now will should finally again")
 _BARE_TURN = re.compile(
     r"^(?:turn|make a|take a|veer|bear)\s+(?:to the\s+|your\s+)?(?:left|right|around)$"
 )
