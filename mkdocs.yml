@@ -124,6 +124,7 @@ nav:
       - Evaluation and re-initialization: api/evaluation.md
       - Scoring predictions: api/evaluate.md
       - Speaker: api/speaker.md
+      - Alignment: api/alignment.md
       - Synthetic world: api/synthetic.md
       - Experiment data: api/experiment_data.md
       - The paper: api/paper.md

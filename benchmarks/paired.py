@@ -139,6 +139,12 @@ def main() -> None:
         description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter
     )
     parser.add_argument("--baseline-checkout", type=Path, help="the checkout to compare with")
+    parser.add_argument(
+        "--candidate-checkout",
+        type=Path,
+        default=HERE.parent,
+        help="the checkout to measure (default: this one)",
+    )
     parser.add_argument("--phases", default="il,rl")
     parser.add_argument("--iterations", type=int, default=5, help="updates per timed chunk")
     parser.add_argument("--rounds", type=int, default=4, help="timed chunks per side and phase")
@@ -158,7 +164,7 @@ def main() -> None:
     sys.path.insert(0, str(HERE))
     from _common import print_table, write_json
 
-    sides = {"candidate": HERE.parent}
+    sides = {"candidate": args.candidate_checkout.resolve()}
     if args.baseline_checkout is not None:
         sides = {"baseline": args.baseline_checkout.resolve(), **sides}
     flags = {"candidate": args.candidate_xla_flags}

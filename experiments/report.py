@@ -563,6 +563,130 @@ _QUICKSTART = (
 
 
 # ---------------------------------------------------------------------------------------------
+# Training throughput (issue 34): paired benchmark rows and the equivalence checks
+
+THROUGHPUT = "throughput"
+# (file stem, the lever it measures, its baseline, kept on main)
+LEVERS = (
+    (
+        "dropout_quickstart",
+        "hash dropout instead of threefry (`kernels.dropout`)",
+        "1af63f5",
+        "yes",
+    ),
+    ("attention_quickstart", "attention as a multiply-reduce", "the dropout commit", "no"),
+    (
+        "encoder_quickstart",
+        "length-grouped encoder (`grouped_bidirectional_lstm`)",
+        "the dropout commit",
+        "yes",
+    ),
+    ("flag_eigen_quickstart", "`--xla_cpu_multi_thread_eigen=false`", "the final program", "no"),
+)
+
+
+def _paired(results: Path, stem: str) -> list[dict]:
+    """The candidate rows of one `benchmarks/paired.py --json` file, by phase."""
+    rows = _read(results, f"{THROUGHPUT}/{stem}.json")
+    return [r for r in rows if r["side"] == "candidate"]
+
+
+def _ratio(row: Mapping) -> str:
+    low, high = row["speedup_range"]
+    return f"{row['median_speedup']:.2f} [{low:.2f}, {high:.2f}]"
+
+
+def throughput_levers(results: Path) -> str:
+    """Each lever's paired ratio on the quickstart's update: the median of the alternating
+    rounds' baseline / candidate seconds with their range, and the same of CPU seconds."""
+    rows = []
+    for stem, lever, baseline, kept in LEVERS:
+        for row in _paired(results, stem):
+            rows.append(
+                {
+                    "lever": lever,
+                    "phase": row["phase"].upper(),
+                    "against": baseline,
+                    "speedup (median [range])": _ratio(row),
+                    "CPU speedup": f"{row['cpu_speedup']:.2f}",
+                    "load": f"{row['load_1m']:.1f}",
+                    "kept": kept,
+                }
+            )
+    return _table(rows, list(rows[0]))
+
+
+def throughput_final(results: Path) -> str:
+    """Episodes per second of the final update against the starting main, at both sizes."""
+    rows = []
+    for stem, size in (
+        ("final_quickstart", "quickstart / tables (368k)"),
+        ("final_r2r", "R2R follower (1.19M)"),
+    ):
+        every = _read(results, f"{THROUGHPUT}/{stem}.json")
+        for row in (r for r in every if r["side"] == "candidate"):
+            base = next(r for r in every if r["side"] == "baseline" and r["phase"] == row["phase"])
+            rows.append(
+                {
+                    "size": size,
+                    "phase": row["phase"].upper(),
+                    "episodes/s before": f"{base['episodes_per_s']:.1f}",
+                    "episodes/s after": f"{row['episodes_per_s']:.1f}",
+                    "speedup (median [range])": _ratio(row),
+                    "CPU speedup": f"{row['cpu_speedup']:.2f}",
+                    "load": f"{row['load_1m']:.1f}",
+                }
+            )
+    return _table(rows, list(rows[0]))
+
+
+def equivalence(results: Path) -> str:
+    """The quickstart's default run before and after, 3 seeds each: after minus before."""
+    data = _read(results, f"{THROUGHPUT}/equivalence.json")
+    rows = [
+        {
+            "metric": r["metric"].upper(),
+            "before (per seed)": ", ".join(f"{100 * v:.1f}" for v in r["before_per_seed"]),
+            "after (per seed)": ", ".join(f"{100 * v:.1f}" for v in r["after_per_seed"]),
+            "after - before [95%]": _points(r["after_minus_before"], r["low"], r["high"]),
+            "0 or above in it": "yes" if r["equivalent_or_better"] else "no",
+        }
+        for r in _field(data, "rows", file=f"{THROUGHPUT}/equivalence.json")
+    ]
+    return _table(rows, list(rows[0]))
+
+
+def _points(estimate: float, low: float, high: float) -> str:
+    return f"{100 * estimate:+.1f} [{100 * low:+.1f}, {100 * high:+.1f}]"
+
+
+def r2r_equivalence(results: Path) -> str:
+    """The R2R follower at IL 2,000 + RL 1,500 before (committed) and after the change."""
+    rows = []
+    runs = (
+        ("before (1af63f5)", "r2r_il2000_rl1500"),
+        ("after (issue 34)", "r2r_il2000_rl1500_issue34"),
+    )
+    values = {}
+    for label, folder in runs:
+        data = _read(results, f"{folder}/r2r.json")
+        agent = "lrxr (geometric, IL+RL)"
+        values[label] = _field(data, "r2r", agent, "val_unseen", file=f"{folder}/r2r.json")
+    for metric in ("sr", "spl", "ndtw"):
+        before, after = (values[label][metric] for label, _ in runs)
+        rows.append(
+            {
+                "val_unseen": metric.upper() if metric != "ndtw" else "nDTW",
+                "before": f"{before:.3f}",
+                "after": f"{after:.3f}",
+                "after - before": f"{after - before:+.3f}",
+                "within 2 points or above": "yes" if after - before >= -0.02 else "no",
+            }
+        )
+    return _table(rows, list(rows[0]))
+
+
+# ---------------------------------------------------------------------------------------------
 # The tables pages ask for, by region name
 
 TABLES: dict[str, Callable[[Path], str]] = {
@@ -588,6 +712,10 @@ TABLES: dict[str, Callable[[Path], str]] = {
     "orderings-unseen1000": lambda r: orderings("claims_il3000_rl1500_unseen1000", r),
     "curves": curves,
     "table1": table1,
+    "throughput-levers": throughput_levers,
+    "throughput-final": throughput_final,
+    "equivalence": equivalence,
+    "r2r-equivalence": r2r_equivalence,
     "r2r": r2r_follower,
     "r2r-baselines": r2r_baselines,
     "r2r-summary": r2r_summary,

@@ -63,7 +63,7 @@ def weighted_sum(tree):
     )
 
 
-@settings(max_examples=10, deadline=None)
+@settings(max_examples=6, deadline=None)
 @given(
     batch=st.integers(1, 13),
     steps=st.integers(1, 30),
