@@ -22,6 +22,7 @@ from lrxr.synthetic import (
     generate_world,
     load_manifest,
 )
+from lrxr.synthetic.layout import CAMERA_HEIGHT, FLOOR_HEIGHT
 
 
 @pytest.fixture(scope="module")
@@ -92,6 +93,27 @@ def test_files_pass_the_real_loaders(tiny_dir):
     np.testing.assert_array_equal(table.features[table.row_index[s, 3]], house.features[3])
 
 
+def test_connectivity_height_is_the_cameras_above_its_floor(tmp_path):
+    # Houses with stairs: the upper floor is where a z mistaken for a height shows.
+    config = WorldConfig.tiny(stairs_prob=1.0)
+    root = generate_world(tmp_path / "stairs", config)
+    layouts = {h.scan: h.layout for h in build_world(config).houses}
+    assert any(layout.num_floors == 2 for layout in layouts.values())
+    for scan, layout in layouts.items():
+        path = WorldFiles(root).connectivity_dir / f"{scan}_connectivity.json"
+        for v, r in enumerate(json.loads(path.read_text())):
+            # `height` is the camera's height above its floor (Matterport3D's field): about
+            # 1.5 m (2 cm sd of noise). The pose's z minus it is the floor's z: 0 or
+            # FLOOR_HEIGHT in a room, between them on the stairs.
+            assert r["height"] == pytest.approx(CAMERA_HEIGHT, abs=0.1), (scan, v)
+            room = layout.rooms[layout.room_of[v]]
+            floor_z = r["pose"][11] - r["height"]
+            if room.type == "staircase":
+                assert -1e-3 <= floor_z <= FLOOR_HEIGHT + 1e-3, (scan, v)
+            else:
+                assert floor_z == pytest.approx(FLOOR_HEIGHT * room.floor, abs=1e-3), (scan, v)
+
+
 def test_file_formats(tiny_dir):
     files = WorldFiles(tiny_dir)
     manifest = load_manifest(tiny_dir)
@@ -103,7 +125,6 @@ def test_file_formats(tiny_dir):
         assert len(r["image_id"]) == 32 and len(r["pose"]) == 16
         assert len(r["visible"]) == len(r["unobstructed"]) == n
         assert r["pose"][12:] == [0.0, 0.0, 0.0, 1.0]
-        assert r["pose"][11] == pytest.approx(r["height"], abs=0.05) or r["pose"][11] > 0.5
     unobstructed = np.array([r["unobstructed"] for r in records])
     visible = np.array([r["visible"] for r in records])
     assert (unobstructed == unobstructed.T).all()
