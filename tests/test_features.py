@@ -457,7 +457,23 @@ def test_geometric_neighbour_ahead(graphs):
     np.testing.assert_allclose(near, expected, rtol=1e-6)
     back = table.features[table.row_index[s, 1]]
     np.testing.assert_allclose(back[:, CH["nearest_distance"]], np.eye(NUM_VIEWS)[18] * 2.0)
-    np.testing.assert_allclose(back[18], [1, 1, 2, 1 / 3, 0.2, 0, 1, 1, 2, 0], rtol=1e-6)
+    # From vp01 (0, 2, 0), vp00 (0, 0, 0) lies 2 m straight behind (view 18), is its one counted
+    # viewpoint (2 <= max_range 10) and its one neighbour, on the same floor, by the 2 m edge:
+    d, dz, geodesic, max_range = 2.0, 0.0, 2.0, 10.0
+    by_hand = {
+        "count": 1,
+        "fraction": 1 / 1,  # the one counted viewpoint of all 36 views is in this one
+        "nearest_distance": d,
+        "nearest_depth": 1 / (1 + d),  # 1/3
+        "farthest_fraction": d / max_range,  # 0.2
+        "mean_height_change": dz,
+        "mean_straightness": d / geodesic,  # 1: the graph path is the straight line
+        "navigable_count": 1,
+        "navigable_distance": d,
+        "navigable_height_change": dz,
+    }
+    assert list(by_hand) == list(GEOMETRIC_CHANNELS)
+    np.testing.assert_allclose(back[18], list(by_hand.values()), rtol=1e-6)
     np.testing.assert_array_equal(np.delete(back, 18, axis=0), 0.0)
 
 

@@ -111,7 +111,17 @@ def test_bad_files_name_the_problem(tmp_path, content, message):
 def test_all_real_scans(real_graphs, data_dir):
     scans = (data_dir / "connectivity" / "scans.txt").read_text().split()
     assert real_graphs.num_scans == 90 and sorted(real_graphs.scans) == sorted(scans)
-    assert int(real_graphs.node_count.sum()) == 10567
+    # The viewpoints marked `included` in the 90 connectivity files, counted here from the files:
+    # 10,567 of their 10,800 records (R2R's "10,800 panoramic views", Anderson et al. 2018).
+    records = [
+        json.loads((data_dir / "connectivity" / f"{scan}_connectivity.json").read_text())
+        for scan in scans
+    ]
+    included = [sum(bool(r["included"]) for r in scan_records) for scan_records in records]
+    assert sum(len(scan_records) for scan_records in records) == 10_800
+    assert sum(included) == 10_567
+    by_scan = dict(zip(real_graphs.scans, real_graphs.node_count.tolist(), strict=True))
+    assert [by_scan[scan] for scan in scans] == included
     assert (real_graphs.neighbor_count[real_graphs.node_mask] == 0).sum() > 0  # isolated kept
 
 
