@@ -6,6 +6,8 @@ import dataclasses
 import json
 import math
 import os
+import shutil
+import tempfile
 from pathlib import Path
 from typing import Literal
 
@@ -210,12 +212,69 @@ def test_writable_dir(tmp_path):
         writable_dir(tmp_path / "file" / "sub")
 
 
-@pytest.mark.skipif(os.geteuid() == 0, reason="root writes in read-only folders")
-def test_writable_dir_read_only_parent(tmp_path):
-    locked = tmp_path / "locked"
-    locked.mkdir(mode=0o500)
-    with pytest.raises(ConfigError, match="cannot create the folder .*locked/run"):
-        writable_dir(locked / "run")
+NOBODY = 65534
+"""The unprivileged uid (and gid) a root test process drops to, so that folder modes apply."""
+
+
+def _config_error_without_root(function, *args) -> str | None:
+    """The `ConfigError` message of `function(*args)` (None if it returns), run where a folder's
+    mode is obeyed: here when this process is not root, else in a forked child that first
+    drops to uid `NOBODY` (root writes in read-only folders, and CI runs as root)."""
+    if os.geteuid() != 0:
+        try:
+            function(*args)
+        except ConfigError as err:
+            return str(err)
+        return None
+    read, write = os.pipe()
+    pid = os.fork()
+    if pid == 0:  # the child: report through the pipe, never return into pytest
+        try:
+            os.close(read)
+            os.setgid(NOBODY)
+            os.setuid(NOBODY)
+            try:
+                function(*args)
+                report = "returned"
+            except ConfigError as err:
+                report = f"error:{err}"
+            os.write(write, report.encode())
+        finally:
+            os._exit(0)
+    os.close(write)
+    with os.fdopen(read) as pipe:
+        report = pipe.read()
+    os.waitpid(pid, 0)
+    assert report, "the unprivileged child reported nothing"
+    return None if report == "returned" else report.removeprefix("error:")
+
+
+@pytest.fixture
+def reachable_dir():
+    """A fresh folder every uid can reach (pytest's own tmp folders are their owner's only)."""
+    base = Path(tempfile.mkdtemp(prefix="lrxr-test-modes-"))
+    base.chmod(0o755)
+    yield base
+    for folder in base.rglob("*"):
+        if folder.is_dir():
+            folder.chmod(0o755)
+    shutil.rmtree(base)
+
+
+def test_writable_dir_read_only_folder_and_parent(reachable_dir):
+    base = reachable_dir
+    locked = base / "locked"
+    locked.mkdir(mode=0o555)
+    # Created but not writable, and not creatable inside.
+    message = _config_error_without_root(writable_dir, locked)
+    assert message == f"cannot write in the folder {locked}: permission denied"
+    message = _config_error_without_root(writable_dir, locked / "run")
+    assert message == f"cannot create the folder {locked / 'run'}: Permission denied"
+    # A writable folder passes in the same conditions: what fails above is the mode.
+    open_folder = base / "open"
+    open_folder.mkdir(mode=0o777)
+    open_folder.chmod(0o777)
+    assert _config_error_without_root(writable_dir, open_folder / "run") is None
 
 
 def test_usage_error_is_one_line_with_status_2(capsys, monkeypatch):
