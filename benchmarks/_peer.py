@@ -8,6 +8,7 @@ from __future__ import annotations
 import os
 
 import numpy as np
+from _peer_shapes import PeerConfig
 from _sizes import (
     ENVDROP_S_PER_UPDATE,
     MAX_STEPS,
@@ -35,9 +36,9 @@ def available_cores() -> int:
 
 
 def peer_config(size: Size, vocab_size: int):
-    """The `torch_envdrop.PeerConfig` of a size's policy (its sizes and dropout rates)."""
+    """The `PeerConfig` of a size's policy (its sizes and dropout rates); needs no torch."""
     policy = PolicyConfig(vocab_size=vocab_size, **size.policy)
-    return torch_envdrop.PeerConfig(
+    return PeerConfig(
         vocab_size=vocab_size,
         word_dim=policy.word_dim,
         hidden=policy.hidden,

@@ -19,6 +19,9 @@ written the way common PyTorch VLN code writes it (R2R-EnvDrop, Tan et al., NAAC
   features fed back), cross-entropy on the teacher actions (mean over the steps and episodes),
   `clip_grad_norm_(40)`, `Adam(1e-4)`.
 
+`PeerConfig`, the parameter shapes and the random inputs live in `_peer_shapes` (no torch), so
+the peer's size and inputs are checked where torch is not installed.
+
 Inputs are random tensors of the lrxr row's shapes, made once by `random_batch` before timing:
 the tokens (with true lengths drawn from the R2R data), per step the `[B, 36, F + A]` panorama,
 the `[B, K + 1, F + A]` candidates and their mask, and the teacher actions. So the PyTorch side
@@ -36,6 +39,7 @@ import time
 
 import numpy as np
 import torch
+from _peer_shapes import PeerConfig, random_arrays
 from torch import nn
 from torch.nn.utils.rnn import pack_padded_sequence, pad_packed_sequence
 
@@ -49,26 +53,6 @@ __all__ = [
     "time_updates",
     "update",
 ]
-
-
-@dataclasses.dataclass(frozen=True, kw_only=True)
-class PeerConfig:
-    """Sizes of the peer; the defaults are the `envdrop` row's (`vocab_size` from the data)."""
-
-    vocab_size: int
-    word_dim: int = 256
-    hidden: int = 512
-    visual_size: int = 2048
-    angle_size: int = 128
-    action_embedding: int = 64
-    dropout: float = 0.5
-    feature_dropout: float = 0.3
-    learning_rate: float = 1e-4
-    grad_clip: float = 40.0
-
-    @property
-    def feature_size(self) -> int:
-        return self.visual_size + self.angle_size
 
 
 @dataclasses.dataclass
@@ -199,29 +183,10 @@ def random_batch(
 ) -> PeerBatch:
     """Random inputs of the lrxr row's shapes; `lengths [B]` are the instruction lengths and
     `candidates` is `K + 1` (moves and STOP)."""
-    rng = np.random.default_rng(seed)
-    batch = len(lengths)
-    lengths = np.clip(np.asarray(lengths, np.int64), 1, tokens)
-    ids = rng.integers(1, config.vocab_size, (batch, tokens))
-    ids[np.arange(tokens)[None, :] >= lengths[:, None]] = 0
-    features = config.feature_size
-    panorama = rng.random((steps, batch, views, features), np.float32)
-    table = rng.random((steps, batch, candidates, features), np.float32)
-    table[:, :, -1] = 0
-    moves = rng.integers(1, candidates, (steps, batch))  # at least one move, STOP apart
-    mask = np.arange(candidates)[None, None, :] < moves[..., None]
-    mask[..., -1] = True
-    table[~mask] = 0
-    teacher = np.minimum((rng.random((steps, batch)) * (moves + 1)).astype(np.int64), moves)
-    teacher = np.where(teacher == moves, candidates - 1, teacher)  # the last choice is STOP
-    return PeerBatch(
-        tokens=torch.from_numpy(ids),
-        lengths=torch.from_numpy(lengths),
-        panorama=torch.from_numpy(panorama),
-        candidates=torch.from_numpy(table),
-        candidate_mask=torch.from_numpy(mask),
-        teacher=torch.from_numpy(teacher),
+    arrays = random_arrays(
+        config, lengths, steps=steps, views=views, candidates=candidates, tokens=tokens, seed=seed
     )
+    return PeerBatch(**{name: torch.from_numpy(array) for name, array in arrays.items()})
 
 
 def update(model: PeerModel, optimizer: torch.optim.Optimizer, batch: PeerBatch) -> float:

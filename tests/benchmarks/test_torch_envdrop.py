@@ -1,5 +1,7 @@
-"""The PyTorch peer of `benchmarks/train_step.py` is honest: the same model size as lrxr's
-`envdrop` row, and an update that learns (finite losses that go down on a fixed batch)."""
+"""The PyTorch peer of `benchmarks/train_step.py` is honest: the model registers exactly the
+parameter shapes `_peer_shapes` lists (whose size against lrxr's `envdrop` row
+`test_peer_shapes.py` checks without torch), and an update that learns (finite losses that go
+down on a fixed batch). Needs torch (`pip install -e .[bench]`); skipped without it."""
 
 from __future__ import annotations
 
@@ -17,28 +19,23 @@ sys.path.insert(0, str(Path(__file__).resolve().parents[2] / "benchmarks"))
 
 import torch_envdrop  # noqa: E402
 from _peer import peer_config  # noqa: E402
+from _peer_shapes import PeerConfig, parameter_count, parameter_shapes  # noqa: E402
 from _sizes import SIZES  # noqa: E402
-from flax import nnx  # noqa: E402
-
-from lrxr.policy import Follower, PolicyConfig, count_parameters  # noqa: E402
 
 R2R_VOCAB = 992  # the R2R train vocabulary the benchmark builds (the embeddings scale with it)
 
 
-def test_peer_parameters_match_the_envdrop_row():
-    size = SIZES["envdrop"]
-    assert size.peer
-    config = PolicyConfig(vocab_size=R2R_VOCAB, **size.policy)
-    shapes = nnx.split(nnx.eval_shape(lambda: Follower(config, rngs=nnx.Rngs(0))), nnx.Param)[1]
-    ours = count_parameters(shapes)
-    model, _ = torch_envdrop.make_peer(peer_config(size, R2R_VOCAB))
-    theirs = torch_envdrop.count_parameters(model)
-    assert abs(theirs - ours) <= 0.1 * ours, (theirs, ours)
+def test_peer_registers_the_listed_shapes_at_the_envdrop_size_and_a_tiny_one():
+    for config in (peer_config(SIZES["envdrop"], R2R_VOCAB), _tiny()):
+        model, _ = torch_envdrop.make_peer(config)
+        registered = {name: tuple(p.shape) for name, p in model.named_parameters()}
+        assert registered == parameter_shapes(config)
+        assert torch_envdrop.count_parameters(model) == parameter_count(config)
 
 
 def _tiny(**overrides):
     sizes = dict(word_dim=8, hidden=16, visual_size=24, angle_size=8, action_embedding=4)
-    return torch_envdrop.PeerConfig(vocab_size=20, **{**sizes, **overrides})
+    return PeerConfig(vocab_size=20, **{**sizes, **overrides})
 
 
 def _batch(config, seed=0):
