@@ -1,4 +1,5 @@
-"""End to end on a tiny synthetic world: world -> loaders -> IL -> RL -> evaluation -> files."""
+"""End to end on a tiny synthetic world: world -> loaders -> IL -> RL -> evaluation -> files,
+and a run that learns: it scores above its own untrained start on the splits it reports."""
 
 from __future__ import annotations
 
@@ -13,13 +14,21 @@ import pytest
 from experiments import quickstart
 from lrxr.checkpoint import Checkpointer, read_config
 from lrxr.config import from_dict
+from lrxr.metrics_log import read_jsonl
+from lrxr.policy import init_policy, make_policy
 from lrxr.synthetic import WorldConfig
+from lrxr.training.loop import evaluate_split
 from lrxr.training.updates import ILConfig, RLConfig
 
+IL_ITERATIONS, RL_ITERATIONS = 80, 8
+"""Compiling dominates this run on a CPU (about the same wall time at IL 4 as at IL 80), and 80
+imitation updates are enough for the follower to walk well above its untrained start."""
 
-@pytest.mark.slow
-def test_tiny_quickstart_runs_end_to_end(tmp_path, monkeypatch):
-    monkeypatch.setenv("LRXR_CACHE_DIR", str(tmp_path / "cache"))
+
+@pytest.fixture(scope="module")
+def quickstart_run(tmp_path_factory):
+    """`(config, out, summary)` of one tiny quickstart run, shared by this module's tests."""
+    tmp_path = tmp_path_factory.mktemp("quickstart")
     base = quickstart.QuickstartConfig()
     config = dataclasses.replace(
         base,
@@ -31,15 +40,22 @@ def test_tiny_quickstart_runs_end_to_end(tmp_path, monkeypatch):
             chunk=4,
             max_steps=14,
             angle_repeat=2,
-            il=ILConfig(iterations=4),
-            rl=RLConfig(iterations=4, reward="focal_soft"),
+            il=ILConfig(iterations=IL_ITERATIONS),
+            rl=RLConfig(iterations=RL_ITERATIONS, reward="focal_soft"),
         ),
         loop=dataclasses.replace(base.loop, eval_batch_size=16, progress=False),
         min_word_count=1,
     )
     out = tmp_path / "run"
-    summary = quickstart.run(config, out, log=lambda message: None)
+    with pytest.MonkeyPatch.context() as monkeypatch:
+        monkeypatch.setenv("LRXR_CACHE_DIR", str(tmp_path / "cache"))
+        summary = quickstart.run(config, out, log=lambda message: None)
+    return config, out, summary
 
+
+@pytest.mark.slow
+def test_tiny_quickstart_runs_end_to_end(quickstart_run):
+    config, out, summary = quickstart_run
     saved = json.loads((out / "metrics.json").read_text())
     for split in ("val_seen", "val_unseen"):
         for agent in ("lrxr (IL+RL)", "teacher", "random"):
@@ -54,7 +70,7 @@ def test_tiny_quickstart_runs_end_to_end(tmp_path, monkeypatch):
     runner = summary["train_result"].runner
     with Checkpointer(out / "checkpoints") as checkpointer:
         restored = checkpointer.restore_latest(runner)
-    assert restored.step == 8
+    assert restored.step == IL_ITERATIONS + RL_ITERATIONS
     chex.assert_trees_all_equal(
         jax.device_get(restored.state.params), jax.device_get(runner.params)
     )
@@ -66,3 +82,30 @@ def test_tiny_quickstart_runs_end_to_end(tmp_path, monkeypatch):
     assert from_dict(quickstart.QuickstartConfig, saved["config"]) == filled
     table = quickstart.results_table(saved["results"])
     assert "val_unseen" in table and "SSA" in table
+
+
+@pytest.mark.slow
+def test_tiny_quickstart_beats_its_untrained_start(quickstart_run):
+    config, out, summary = quickstart_run
+    setup = summary["setup"]
+    # The follower before its first update: the run's own initialisation (`make_train`'s key).
+    graphdef, untrained = init_policy(
+        jax.random.key(config.train.seed + 1), setup.policy_config, embeddings=setup.embeddings
+    )
+    policy = make_policy(graphdef, train=False)
+    key = jax.random.key(config.train.seed + 100)  # the quickstart's evaluation key
+    start, _, _ = evaluate_split(
+        key, policy, untrained, setup, config.loop, config.train, setup.validation["val_seen"]
+    )
+    trained = summary["results"]["val_seen"]["lrxr (IL+RL)"]
+    # Measured on val_seen (10 episodes, 2-core CPU): nDTW 0.117 untrained -> 0.252 trained,
+    # navigation error 11.5 -> 8.0 m. A zeroed IL loss or detached logits leave the follower at
+    # its start; teacher actions shuffled across the batch get it to 10.4 m only. (val_unseen,
+    # one house never seen, does not improve in 88 updates: nDTW 0.166 -> 0.142.)
+    assert trained["ndtw"] >= start["ndtw"] + 0.06, (start["ndtw"], trained["ndtw"])
+    assert trained["ne"] <= start["ne"] - 2.0, (start["ne"], trained["ne"])
+    # Imitation lowers its loss: the last logged chunk's mean against the first's (measured
+    # 1.41 -> 1.04).
+    il = [r["metrics"]["loss"] for r in read_jsonl(out / "metrics.jsonl") if r["phase"] == "il"]
+    assert len(il) == IL_ITERATIONS // config.train.chunk
+    assert il[-1] < 0.85 * il[0], il

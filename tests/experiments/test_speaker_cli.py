@@ -14,7 +14,7 @@ import pytest
 from experiments import r2r, speaker
 from lrxr.checkpoint import Checkpointer
 from lrxr.config import ConfigError
-from lrxr.data import build_vocab, load_r2r
+from lrxr.data import Vocab, build_vocab, load_r2r
 from lrxr.experiment_data import data_policy
 from lrxr.graphs import load_graphs
 from lrxr.policy import init_policy
@@ -53,6 +53,13 @@ def test_fast_run_then_augment(data_dir, tmp_path, capsys):
         quality = results["speaker"][split]
         assert quality["paths"] == 20 and quality["instructions"] == 60
         assert 0.0 <= quality["bleu4"] <= 100.0 and math.isfinite(quality["perplexity"])
+    # It learns: untrained (the same run at learning rate 0), the speaker guesses the next word
+    # about uniformly, a perplexity of the vocabulary's size (239.9 and 238.4 with its 239
+    # words); 4 updates bring it to 202.4 and 200.8 (measured, 2-core CPU). A zeroed loss or
+    # detached logits stay at the start; the bound is 0.92 of the vocabulary (220).
+    words = len(Vocab.load(run / "vocab.txt"))
+    for split in ("val_seen", "val_unseen"):
+        assert results["speaker"][split]["perplexity"] < 0.92 * words, (split, words)
     markdown = (run / "speaker.md").read_text()
     assert "BLEU-4" in markdown and f"## The follower ({follower}, step 0)" in markdown
     # The follower's check: its scores on the 3 human instructions of each path and on the

@@ -9,10 +9,12 @@ import math
 
 import pytest
 from real_fixture import write_real_dataset
+from untrained import record_trainers
 
 from experiments import table2, table3
 from lrxr.config import ConfigError
 from lrxr.experiment_data import RealDataConfig
+from lrxr.paper import tables
 from lrxr.paper.tables import DataRequest, fast_config
 
 FLAGS = ["--fast", "--seeds", "1", "--data", "real", "--real.features", "image"]
@@ -39,12 +41,22 @@ def _check(out, name, numbers, metrics):
 
 
 @pytest.mark.slow
-def test_table3_real_fast_trains_evaluates_and_writes(real_dir, tmp_path):
+def test_table3_real_fast_trains_evaluates_and_writes(real_dir, tmp_path, monkeypatch):
     out = tmp_path / "table3"
     args = [*FLAGS, *GLOVE, "--data-dir", str(real_dir), "--models", "7", "--out", str(out)]
+    built = record_trainers(monkeypatch, tables)
     assert table3.main(table3.TABLE, args, description="") == 0
     metrics = ("ndtw", "sdtw", "sr", "sa", "ssa", "ln", "ln_rate")
     saved, markdown = _check(out, "table3", (7,), metrics)  # RL rows: test_paper_tables.py
+    # It learns: #7 against its own untrained start on val_seen (the fixture's 2 episodes, in
+    # the training houses). Measured (2-core CPU): nDTW 0.31 -> 0.74, navigation error 4.1 ->
+    # 1.6 m; a zeroed IL loss or detached logits stay at the start. (val_unseen, 30 episodes
+    # in houses never seen, barely moves in 20 updates: nDTW 0.26 -> 0.33.)
+    (model7,) = built
+    start = model7.untrained()
+    trained = saved["results"]["7"]["splits"]["val_seen"]["mean"]
+    assert trained["ndtw"] >= start["val_seen/ndtw"] + 0.2, (start["val_seen/ndtw"], trained)
+    assert trained["ne"] <= start["val_seen/ne"] - 1.0, (start["val_seen/ne"], trained)
     assert "| #7  | sub " in markdown and "49.4" in markdown  # #7's published val_unseen SA
     assert any("image features from ResNet-152-imagenet.tsv" in n for n in saved["notes"])
     assert any("word embeddings from glove.6B.300d.txt" in n for n in saved["notes"])
