@@ -105,11 +105,5 @@ def random_arrays(
     table[~mask] = 0
     teacher = np.minimum((rng.random((steps, batch)) * (moves + 1)).astype(np.int64), moves)
     teacher = np.where(teacher == moves, candidates - 1, teacher)  # the last choice is STOP
-    return dict(
-        tokens=ids,
-        lengths=lengths,
-        panorama=panorama,
-        candidates=table,
-        candidate_mask=mask,
-        teacher=teacher,
-    )
+    names = ("tokens", "lengths", "panorama", "candidates", "candidate_mask", "teacher")
+    return dict(zip(names, (ids, lengths, panorama, table, mask, teacher), strict=True))

@@ -171,21 +171,10 @@ def make_peer(config: PeerConfig, *, seed: int = 0):
     return model, torch.optim.Adam(model.parameters(), lr=config.learning_rate)
 
 
-def random_batch(
-    config: PeerConfig,
-    lengths: np.ndarray,
-    *,
-    steps: int,
-    views: int = 36,
-    candidates: int,
-    tokens: int,
-    seed: int = 0,
-) -> PeerBatch:
-    """Random inputs of the lrxr row's shapes; `lengths [B]` are the instruction lengths and
-    `candidates` is `K + 1` (moves and STOP)."""
-    arrays = random_arrays(
-        config, lengths, steps=steps, views=views, candidates=candidates, tokens=tokens, seed=seed
-    )
+def random_batch(config: PeerConfig, lengths: np.ndarray, **shapes) -> PeerBatch:
+    """Random inputs of the lrxr row's shapes as tensors: `_peer_shapes.random_arrays(config,
+    lengths, **shapes)` (`lengths [B]` the instruction lengths, `candidates` is `K + 1`)."""
+    arrays = random_arrays(config, lengths, **shapes)
     return PeerBatch(**{name: torch.from_numpy(array) for name, array in arrays.items()})
 
 
