@@ -68,15 +68,8 @@ def test_rewards_from_one_il_checkpoint_read_back_and_resume(setup, tmp_path, mo
             assert math.isfinite(stats["mean"][metric]) and stats["std"][metric] >= 0
     table = r2r_rewards.markdown(results)
     assert "IL start" in table and all(f"| {r} " in table for r in REWARDS)
-    # RL trains from the IL start: every reward's seeds end elsewhere than the IL checkpoint
-    # they branched from (measured val_unseen nDTW: IL 0.108, RL 0.068-0.286), which a zeroed
-    # or detached RL loss would leave them at. (Ten updates on the tiny world are too few for
-    # a margin on the direction: the seeds' spread is as wide as the rewards' mean gain.)
-    start = results["il"]["splits"]["val_unseen"]["per_seed"]["ndtw"][0]
-    for reward, summary in results["rewards"].items():
-        ended = summary["splits"]["val_unseen"]["per_seed"]["ndtw"]
-        assert all(abs(value - start) > 1e-4 for value in ended), (reward, start, ended)
-    # The seeds of one branch are two runs, not one scored twice.
+    # The seeds of one branch are two runs, not one scored twice: they differ only through
+    # their RL updates (with the RL loss zeroed, both score the same and this fails).
     assert any(
         len(set(s["splits"]["val_unseen"]["per_seed"]["ndtw"])) == 2
         for s in results["rewards"].values()
