@@ -1,10 +1,13 @@
 """The notebooks run top to bottom in a fresh kernel, and their stored outputs are up to date.
 
 Each notebook is executed in its fast mode (`LRXR_NOTEBOOK_FAST=1`) by `notebooks/execute.py`
-(nbclient); the text it prints in the cells that are not tagged `mode-dependent` must equal the
-stored text, which `python notebooks/execute.py` writes (full mode). Notebooks 01-03 read the
-real data, so that comparison needs it (skipped with a reason otherwise; the run itself is
-tested either way, on the synthetic world).
+(nbclient); every cell must show the kinds of output it stored (printed text, figures), and the
+text it prints in the cells that are not tagged `mode-dependent` must equal the stored text,
+which `python notebooks/execute.py` writes (full mode). Notebooks 01-03 read the real data, so
+that text comparison needs it: through the `data_dir` fixture, skipped without it and failed
+under `LRXR_REQUIRE_DATA=1` (the run and the kinds are tested either way, on the synthetic
+world). Notebook 04 tags every cell `mode-dependent` (it trains for longer in full mode), so
+the kinds are what it is checked against.
 """
 
 from __future__ import annotations
@@ -15,8 +18,6 @@ from pathlib import Path
 
 import nbformat
 import pytest
-
-from lrxr.data.location import find_data_dir
 
 HERE = Path(__file__).resolve().parents[1] / "notebooks"
 _spec = importlib.util.spec_from_file_location("notebook_execute", HERE / "execute.py")
@@ -49,17 +50,45 @@ def test_stored_notebook_is_small_executed_in_full_mode_and_without_errors(name)
     assert "mode: fast" not in printed, f"{name} was stored from a fast-mode run"
 
 
+NEEDS_DATA = EXPECTED[:3]
+"""The notebooks whose stored outputs were computed on the real data (04 trains on the synthetic
+world wherever it runs)."""
+
+
+def output_kinds(notebook: nbformat.NotebookNode) -> list[tuple[int, set[str]]]:
+    """`(cell index, kinds)` of every code cell: "stdout" if it printed, and the MIME types it
+    displayed or returned. What a cell shows, whichever mode ran it (stderr, where warnings and
+    progress go, left out)."""
+    kinds = []
+    for index, cell in enumerate(notebook.cells):
+        if cell.cell_type != "code":
+            continue
+        found = set()
+        for output in cell.get("outputs", []):
+            if output.output_type == "stream" and output.name == "stdout":
+                found.add("stdout")
+            elif output.output_type in ("display_data", "execute_result"):
+                found.update(output.data)
+        kinds.append((index, found))
+    return kinds
+
+
 @pytest.mark.slow
 @pytest.mark.extended
 @pytest.mark.parametrize("name", EXPECTED)
-def test_notebook_runs_in_fast_mode_and_matches_its_stored_outputs(name):
+def test_notebook_runs_in_fast_mode_and_matches_its_stored_outputs(name, request):
     path = HERE / name
     executed = runner.execute(path, fast=True)
-    if find_data_dir() is None:
-        pytest.skip("no real data: executed on the synthetic world; stored outputs not compared")
-    stored = dict(runner.text_outputs(nbformat.read(path, as_version=4)))
+    stored_notebook = nbformat.read(path, as_version=4)
+    # Every cell shows what it stored (its text, its figures), in either mode and on any data.
+    shown = output_kinds(stored_notebook)
+    assert any(kinds for _, kinds in shown), f"{name} stored no output"
+    assert output_kinds(executed) == shown, f"{name} shows other kinds of output than it stored"
     compared = runner.text_outputs(executed)
-    assert compared or name.startswith("04_"), f"{name} has no output to compare"  # 04: all mode
+    if name in NEEDS_DATA:
+        request.getfixturevalue("data_dir")  # skips, or fails under LRXR_REQUIRE_DATA=1
+        assert [text for _, text in compared if text], f"{name} has no output to compare"
+    stored = dict(runner.text_outputs(stored_notebook))
     for index, text in compared:
         if text != stored.get(index):
             diff = "\n".join(
