@@ -6,8 +6,11 @@ import dataclasses
 import json
 import math
 import os
+import select
 import shutil
+import signal
 import tempfile
+import warnings
 from pathlib import Path
 from typing import Literal
 
@@ -215,6 +218,8 @@ def test_writable_dir(tmp_path):
 NOBODY = 65534
 """The unprivileged uid (and gid) a root test process drops to, so that folder modes apply."""
 
+CHILD_TIMEOUT_S = 30
+
 
 def _config_error_without_root(function, *args) -> str | None:
     """The `ConfigError` message of `function(*args)` (None if it returns), run where a folder's
@@ -227,7 +232,11 @@ def _config_error_without_root(function, *args) -> str | None:
             return str(err)
         return None
     read, write = os.pipe()
-    pid = os.fork()
+    # Python warns that a fork beside JAX's threads may deadlock: the child only calls
+    # `function` (os and pathlib calls) and `os._exit`, never JAX, and is killed if it hangs.
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore", RuntimeWarning)
+        pid = os.fork()
     if pid == 0:  # the child: report through the pipe, never return into pytest
         try:
             os.close(read)
@@ -242,10 +251,13 @@ def _config_error_without_root(function, *args) -> str | None:
         finally:
             os._exit(0)
     os.close(write)
+    ready, _, _ = select.select([read], [], [], CHILD_TIMEOUT_S)
+    if not ready:
+        os.kill(pid, signal.SIGKILL)
     with os.fdopen(read) as pipe:
-        report = pipe.read()
+        report = pipe.read() if ready else ""
     os.waitpid(pid, 0)
-    assert report, "the unprivileged child reported nothing"
+    assert report, f"the unprivileged child reported nothing in {CHILD_TIMEOUT_S} s"
     return None if report == "returned" else report.removeprefix("error:")
 
 
