@@ -68,7 +68,8 @@ def test_rewards_from_one_il_checkpoint_read_back_and_resume(setup, tmp_path, mo
             assert math.isfinite(stats["mean"][metric]) and stats["std"][metric] >= 0
     table = r2r_rewards.markdown(results)
     assert "IL start" in table and all(f"| {r} " in table for r in REWARDS)
-    # The seeds of one branch are two runs, not one scored twice.
+    # The seeds of one branch are two runs, not one scored twice: they differ only through
+    # their RL updates (with the RL loss zeroed, both score the same and this fails).
     assert any(
         len(set(s["splits"]["val_unseen"]["per_seed"]["ndtw"])) == 2
         for s in results["rewards"].values()
