@@ -38,7 +38,7 @@ from flax import struct
 
 from lrxr import env, metrics
 from lrxr.graphs import PAD
-from lrxr.rollout import Policy, jit_rollout, start_batch
+from lrxr.rollout import Policy, jit_rollout
 
 __all__ = ["ReinitRecord", "ReinitState", "Reinitialization", "reinit_rollout", "score"]
 
@@ -172,7 +172,9 @@ class Reinitialization:
         # Every suffix instruction encoded once: [B, M, ...] policy states.
         flat_tokens = batch.suffix_tokens.reshape(b * m, t)
         flat_length = jnp.maximum(batch.suffix_length.reshape(b * m), 1)
-        suffix = start_batch(policy, params, flat_tokens, flat_length, key)
+        suffix = jax.vmap(policy.start, in_axes=(None, 0, 0, 0))(
+            params, flat_tokens, flat_length, jax.random.split(key, b * m)
+        )
         suffix = jax.tree_util.tree_map(lambda x: x.reshape(b, m, *x.shape[1:]), suffix)
         steps = self.horizon(batch, max_steps)
         buffer = steps + 2 * m + 1

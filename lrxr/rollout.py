@@ -58,15 +58,11 @@ class Policy(NamedTuple):
         candidates must get `-inf` (or a very negative) logit.
       update: `(params, policy_state, observation, action [] int32) -> policy_state`, told the
         action that was actually taken (e.g. to feed its feature back); identity by default.
-      start_batch: optional `(params, tokens [B, T], length [B], keys [B]) -> policy_state [B]`,
-        what `vmap(start)` gives, for a policy that encodes a batch faster together (the
-        follower sorts it by length); `start_batch` below calls it when given.
     """
 
     start: Callable[..., Any]
     act: Callable[..., tuple[Any, jax.Array]]
     update: Callable[..., Any] = _keep_state
-    start_batch: Callable[..., Any] | None = None
 
 
 class StepRecord(NamedTuple):
@@ -97,11 +93,8 @@ def choose_action(key, logits, teacher, *, mode: ActionMode, teacher_probability
 
 
 def start_batch(policy: Policy, params, tokens, length, key):
-    """`policy.start` over a batch (tokens [B, T], length [B]) with one key per episode (or the
-    policy's own `start_batch` with the same keys)."""
+    """`policy.start` over a batch (tokens [B, T], length [B]) with one key per episode."""
     keys = jax.random.split(key, tokens.shape[0])
-    if policy.start_batch is not None:
-        return policy.start_batch(params, tokens, length, keys)
     return jax.vmap(policy.start, in_axes=(None, 0, 0, 0))(params, tokens, length, keys)
 
 

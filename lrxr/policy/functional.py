@@ -75,14 +75,6 @@ def make_policy(graphdef: nnx.GraphDef, *, train: bool) -> Policy:
             jnp.asarray(tokens), jnp.asarray(length), deterministic=deterministic, key=key
         )
 
-    def start_batch(params, tokens, length, keys=None) -> PolicyState:
-        if train and keys is None:
-            raise ValueError("a train-mode policy needs start_batch(params, tokens, length, keys)")
-        model = nnx.merge(graphdef, params)
-        return model.start_batch(
-            jnp.asarray(tokens), jnp.asarray(length), deterministic=deterministic, keys=keys
-        )
-
     def act(params, policy_state, observation, key=None):
         if train and key is None:
             raise ValueError("a train-mode policy needs a PRNG key in act for dropout")
@@ -94,4 +86,4 @@ def make_policy(graphdef: nnx.GraphDef, *, train: bool) -> Policy:
         model = nnx.merge(graphdef, params)
         return model.commit(policy_state, observation, jnp.asarray(action))
 
-    return Policy(start=start, act=act, update=update, start_batch=start_batch)
+    return Policy(start=start, act=act, update=update)

@@ -30,7 +30,6 @@ __all__ = [
     "StepOutput",
     "VisualMLP",
     "bidirectional_lstm",
-    "grouped_bidirectional_lstm",
 ]
 
 
@@ -56,36 +55,14 @@ class StepOutput(NamedTuple):
     visual_attention: jax.Array  # [V] weights over the panorama views
 
 
-ENCODER_GROUPS = 4
-"""`grouped_bidirectional_lstm` splits a batch, sorted by length, into this many groups (or
-the most up to it that divide the batch)."""
-ENCODER_CHUNK = 8
-"""`grouped_bidirectional_lstm` decides per chunk of this many steps whether a group runs it."""
-
-
-def _masked_step(cell):
-    """A scan body of `cell` over `(x_t [..., D], valid_t [...])`: padded steps leave the carry
-    as it was and output zeros."""
-
-    def body(carry, step):
-        x_t, valid_t = step
-        new_carry, h_t = cell(carry, x_t)
-        keep = valid_t[..., None]
-        carry = jax.tree.map(lambda new, old: jnp.where(keep, new, old), new_carry, carry)
-        return carry, jnp.where(keep, h_t, 0.0)
-
-    return body
-
-
 def bidirectional_lstm(forward_cell, backward_cell, inputs: jax.Array, mask: jax.Array):
     """Runs two LSTM cells over the valid prefix of `inputs [T, D]` (`mask [T]` bool), forward
     and backward, as two `lax.scan`s.
 
     Padded steps leave the carry as it was, so the backward pass starts from zeros at the last
     valid step and the forward one stops there: each direction's final state is the one at the
-    true sequence end, never at the padding. The speaker's path encoder (`lrxr.speaker`) and the
-    follower's unbatched `start` use it; a batch of instructions runs
-    `grouped_bidirectional_lstm`, the same values in fewer steps.
+    true sequence end, never at the padding. The follower's instruction encoder and the
+    speaker's path encoder (`lrxr.speaker`) share it.
 
     Returns:
         `(outputs [T, 2 H'], (h_fwd, c_fwd), (h_bwd, c_bwd))` with `H'` the cells' size and
@@ -94,87 +71,19 @@ def bidirectional_lstm(forward_cell, backward_cell, inputs: jax.Array, mask: jax
 
     def run(cell, reverse):
         zeros = jnp.zeros((cell.hidden_features,), inputs.dtype)
-        return jax.lax.scan(_masked_step(cell), (zeros, zeros), (inputs, mask), reverse=reverse)
+
+        def body(carry, step):
+            x_t, valid_t = step
+            new_carry, h_t = cell(carry, x_t)
+            carry = jax.tree.map(lambda new, old: jnp.where(valid_t, new, old), new_carry, carry)
+            return carry, jnp.where(valid_t, h_t, 0.0)
+
+        return jax.lax.scan(body, (zeros, zeros), (inputs, mask), reverse=reverse)
 
     (c_forward, h_forward), out_forward = run(forward_cell, reverse=False)
     (c_backward, h_backward), out_backward = run(backward_cell, reverse=True)
     outputs = jnp.concatenate([out_forward, out_backward], axis=-1)
     return outputs, (h_forward, c_forward), (h_backward, c_backward)
-
-
-def grouped_bidirectional_lstm(
-    forward_cell,
-    backward_cell,
-    inputs: jax.Array,
-    length: jax.Array,
-    *,
-    groups: int = ENCODER_GROUPS,
-    chunk: int = ENCODER_CHUNK,
-):
-    """`bidirectional_lstm` of a batch `inputs [B, T, D]` whose rows hold `length [B]` valid
-    steps, in about as many steps as each group of similar lengths needs.
-
-    The padded budget `T` is set by the longest instruction of the data (96 tokens on the
-    quickstart's world, whose instructions average 24; the longest of a batch of 64 about 70),
-    and on a CPU an LSTM step costs about its rows times its steps. So the batch is sorted by
-    length and split into `groups` equal groups, each scanned over `T` in chunks of `chunk`
-    steps, and a chunk that starts at or past its group's longest row is skipped (`lax.cond`:
-    a real branch, forward and backward, whenever the group's length is one value for the
-    program; under a `vmap` over seeds it is a select and skips nothing). The skipped steps
-    are padding for every row of the group, so each row's values are `bidirectional_lstm`'s;
-    only the gradient's sums over the batch run in another order.
-
-    Returns:
-        `(outputs [B, T, 2 H'], (h_fwd [B, H'], c_fwd), (h_bwd, c_bwd))`, rows in the input order.
-    """
-    batch, steps, _ = inputs.shape
-    groups = max(g for g in range(1, max(1, groups) + 1) if batch % g == 0)
-    rows, chunks = batch // groups, -(-steps // chunk)
-    padded = chunks * chunk
-    order = jnp.argsort(length)
-    sorted_length = length[order]
-    # [G, C, chunk, rows, ...]: time-major within each group, as the scans step.
-    x = jnp.pad(inputs[order], ((0, 0), (0, padded - steps), (0, 0)))
-    x = x.reshape(groups, rows, chunks, chunk, -1).transpose(0, 2, 3, 1, 4)
-    mask = jnp.arange(padded) < sorted_length[:, None]
-    mask = mask.reshape(groups, rows, chunks, chunk).transpose(0, 2, 3, 1)
-    group_length = sorted_length.reshape(groups, rows).max(axis=1)  # [G]
-    starts = jnp.arange(chunks) * chunk
-
-    def run(cell, reverse, xs, valid, longest):
-        size = cell.hidden_features
-        body = _masked_step(cell)
-
-        def chunk_body(carry, step):
-            first, x_chunk, valid_chunk = step
-
-            def compute(carry):
-                return jax.lax.scan(body, carry, (x_chunk, valid_chunk), reverse=reverse)
-
-            def skip(carry):
-                return carry, jnp.zeros((chunk, rows, size), inputs.dtype)
-
-            return jax.lax.cond(first < longest, compute, skip, carry)
-
-        zeros = jnp.zeros((rows, size), inputs.dtype)
-        carry, out = jax.lax.scan(chunk_body, (zeros, zeros), (starts, xs, valid), reverse=reverse)
-        return carry, out.reshape(padded, rows, size)
-
-    def one_group(group):
-        xs, valid, longest = group
-        (c_forward, h_forward), out_forward = run(forward_cell, False, xs, valid, longest)
-        (c_backward, h_backward), out_backward = run(backward_cell, True, xs, valid, longest)
-        outputs = jnp.concatenate([out_forward, out_backward], axis=-1)
-        return outputs, (h_forward, c_forward), (h_backward, c_backward)
-
-    outputs, forward, backward = jax.lax.map(one_group, (x, mask, group_length))
-    inverse = jnp.argsort(order)
-
-    def unsort(a):  # [G, rows, ...] in sorted order -> [B, ...] in the input order
-        return a.reshape(batch, *a.shape[2:])[inverse]
-
-    outputs = outputs.transpose(0, 2, 1, 3).reshape(batch, padded, -1)[inverse, :steps]
-    return outputs, tuple(map(unsort, forward)), tuple(map(unsort, backward))
 
 
 class InstructionEncoder(nnx.Module):
@@ -208,62 +117,24 @@ class InstructionEncoder(nnx.Module):
                 f"tokens must be [T] (unbatched; vmap for a batch), got shape {tokens.shape}"
             )
         key_embedding, key_context = (None, None) if deterministic else jax.random.split(key)
-        mask = jnp.arange(tokens.shape[0]) < length  # [T]
-        embedded = dropout(self._embed(tokens, mask), self.config.dropout, key_embedding)
-        context, forward, backward = bidirectional_lstm(
-            self.forward_cell, self.backward_cell, embedded, mask
-        )  # [T, H]
-        context = dropout(context, self.config.dropout, key_context)
-        return self._finish(context, mask, forward, backward)
-
-    def encode_batch(
-        self,
-        tokens: jax.Array,
-        length: jax.Array,
-        *,
-        deterministic: bool,
-        keys: jax.Array | None = None,
-    ):
-        """`__call__` of a batch: `tokens [B, T]`, `length [B]`, one key per episode (`[B]`,
-        split as `__call__` splits its key, so episode `b` draws its own dropout masks).
-
-        The LSTM runs as `grouped_bidirectional_lstm` (the batch in groups of similar
-        lengths), the rest as `__call__` on each row.
-
-        Returns:
-            `(context [B, T, H], mask [B, T], (h_0 [B, H], c_0 [B, H]))`.
-        """
-        if tokens.ndim != 2:
-            raise ValueError(f"tokens must be [B, T], got shape {tokens.shape}")
-        batch_dropout = jax.vmap(dropout, in_axes=(0, None, 0))
-        mask = jnp.arange(tokens.shape[1]) < length[:, None]  # [B, T]
-        embedded = self._embed(tokens, mask)
-        if not deterministic:
-            key_embedding, key_context = jax.vmap(jax.random.split, out_axes=1)(keys)
-            embedded = batch_dropout(embedded, self.config.dropout, key_embedding)
-        context, forward, backward = grouped_bidirectional_lstm(
-            self.forward_cell, self.backward_cell, embedded, length
-        )  # [B, T, H]
-        if not deterministic:
-            context = batch_dropout(context, self.config.dropout, key_context)
-        return self._finish(context, mask, forward, backward)
-
-    def _embed(self, tokens: jax.Array, mask: jax.Array) -> jax.Array:
-        """`[..., T, word_dim]` word embeddings, zeros at padding."""
+        num_tokens = tokens.shape[0]
+        mask = jnp.arange(num_tokens) < length  # [T]
         table = self.embedding.embedding[...]
         if self.config.freeze_embeddings:
             table = jax.lax.stop_gradient(table)
         # Clipped ids and zeroed padding keep garbage (or PAD = -1) tokens from reaching the
         # LSTM, where a NaN would poison the gradient even behind the mask.
         embedded = jnp.take(table, tokens, axis=0, mode="clip")
-        return jnp.where(mask[..., None], embedded, 0.0).astype(self.config.compute_dtype)
+        embedded = jnp.where(mask[:, None], embedded, 0.0).astype(self.config.compute_dtype)
+        embedded = dropout(embedded, self.config.dropout, key_embedding)
 
-    def _finish(self, context, mask, forward, backward):
-        """The encoder's outputs from the LSTM's (`[...]` leading axes alike)."""
-        (h_forward, c_forward), (h_backward, c_backward) = forward, backward
-        context = jnp.where(mask[..., None], context, 0.0)
-        hidden = jnp.tanh(self.bridge(jnp.concatenate([h_forward, h_backward], axis=-1)))
-        cell = jnp.concatenate([c_forward, c_backward], axis=-1)
+        context, (h_forward, c_forward), (h_backward, c_backward) = bidirectional_lstm(
+            self.forward_cell, self.backward_cell, embedded, mask
+        )  # [T, H]
+        context = dropout(context, self.config.dropout, key_context)
+        context = jnp.where(mask[:, None], context, 0.0)
+        hidden = jnp.tanh(self.bridge(jnp.concatenate([h_forward, h_backward])))
+        cell = jnp.concatenate([c_forward, c_backward])
         return context, mask, (hidden, cell)
 
 
@@ -421,31 +292,15 @@ class Follower(nnx.Module):
         key: jax.Array | None = None,
     ) -> PolicyState:
         """Encodes an instruction into the initial `PolicyState`."""
-        encoded = self.encoder(tokens, length, deterministic=deterministic, key=key)
-        return self._state(*encoded)
-
-    def start_batch(
-        self,
-        tokens: jax.Array,
-        length: jax.Array,
-        *,
-        deterministic: bool,
-        keys: jax.Array | None = None,
-    ) -> PolicyState:
-        """`start` of a batch (`tokens [B, T]`, `length [B]`, `keys [B]`), the instructions
-        encoded together (`InstructionEncoder.encode_batch`): a `[B]` `PolicyState`."""
-        encoded = self.encoder.encode_batch(tokens, length, deterministic=deterministic, keys=keys)
-        return self._state(*encoded)
-
-    def _state(self, context, mask, carry) -> PolicyState:
-        hidden, cell = carry
-        previous = jnp.zeros((*mask.shape[:-1], self.config.previous_action_size), jnp.float32)
+        context, mask, (hidden, cell) = self.encoder(
+            tokens, length, deterministic=deterministic, key=key
+        )
         return PolicyState(
             context=context.astype(jnp.float32),
             context_mask=mask,
             hidden=hidden.astype(jnp.float32),
             cell=cell.astype(jnp.float32),
-            previous_feature=previous,
+            previous_feature=jnp.zeros((self.config.previous_action_size,), jnp.float32),
         )
 
     def step(
