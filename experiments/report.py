@@ -574,14 +574,12 @@ LEVERS = (
         "1af63f5",
         "yes",
     ),
-    ("attention_quickstart", "attention as a multiply-reduce", "the dropout commit", "no"),
     (
         "encoder_quickstart",
-        "length-grouped encoder (`grouped_bidirectional_lstm`)",
-        "the dropout commit",
-        "yes",
+        "length-grouped batch encoder (`bda8fea`)",
+        "the dropout commit (0835a6a)",
+        "no",
     ),
-    ("flag_eigen_quickstart", "`--xla_cpu_multi_thread_eigen=false`", "the final program", "no"),
 )
 
 
@@ -620,7 +618,7 @@ def throughput_final(results: Path) -> str:
     """Episodes per second of the final update against the starting main, at both sizes."""
     rows = []
     for stem, size in (
-        ("final_quickstart", "quickstart / tables (368k)"),
+        ("dropout_quickstart", "quickstart / tables (368k)"),
         ("final_r2r", "R2R follower (1.19M)"),
     ):
         every = _read(results, f"{THROUGHPUT}/{stem}.json")
