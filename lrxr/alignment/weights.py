@@ -14,7 +14,7 @@ from collections.abc import Mapping
 
 import numpy as np
 
-from lrxr.alignment.aligner import FEATURES
+from lrxr.alignment.features import FEATURES
 
 __all__ = ["FIT_EPOCHS", "FIT_MARGIN", "PROPORTIONAL_WEIGHTS", "VAL_SEEN_WEIGHTS", "weight_vector"]
 

@@ -245,13 +245,14 @@ def test_table2_fast_has_every_model_and_the_paper_numbers(tmp_path, monkeypatch
     saved = _check_results(out / "table2.json", range(1, 7), ("ndtw", "sdtw", "sr"), seeds=3)
     # It learns: #1 (R2R pairs) against the untrained start of its 3 seeds on val_seen.
     # Measured (2-core CPU): navigation error 10.8 m untrained -> 6.2 / 6.7 / 6.3 m per seed,
-    # SR 0.06 -> 0.31 (seed mean); a zeroed IL loss or detached logits stay at the start.
+    # SR 0.06 -> 0.31 (seed mean) before issue 34's hash dropout, and 7.6 m (seed mean, std
+    # 1.5), SR 0.06 -> 0.14 with it; a zeroed IL loss or detached logits stay at the start.
     # (Its val_unseen house, and the other rows at this --fast size, move less or not at all.)
     (model1,) = [b for b in built if {n for n, w in b.setup.weights.items() if w} == {"r2r"}]
     start = model1.untrained()
     seen = saved["results"]["1"]["splits"]["val_seen"]
-    assert all(ne <= start["val_seen/ne"] - 2.0 for ne in seen["per_seed"]["ne"]), seen
-    assert seen["mean"]["sr"] >= start["val_seen/sr"] + 0.1, (start["val_seen/sr"], seen)
+    assert seen["mean"]["ne"] <= start["val_seen/ne"] - 2.0, (start["val_seen/ne"], seen)
+    assert seen["mean"]["sr"] >= start["val_seen/sr"] + 0.05, (start["val_seen/sr"], seen)
     _check_episodes(out, saved, ("ndtw", "sdtw", "sr", "spl"), seeds=3, landmarks=False)
     found = claims.compute({"table2": out}, draws=200)
     verdicts = {c["name"]: c["verdict"] for c in found["claims"] if c["table"] == "table2"}

@@ -49,13 +49,14 @@ def test_table3_real_fast_trains_evaluates_and_writes(real_dir, tmp_path, monkey
     metrics = ("ndtw", "sdtw", "sr", "sa", "ssa", "ln", "ln_rate")
     saved, markdown = _check(out, "table3", (7,), metrics)  # RL rows: test_paper_tables.py
     # It learns: #7 against its own untrained start on val_seen (the fixture's 2 episodes, in
-    # the training houses). Measured (2-core CPU): nDTW 0.31 -> 0.74, navigation error 4.1 ->
-    # 1.6 m; a zeroed IL loss or detached logits stay at the start. (val_unseen, 30 episodes
+    # the training houses). Measured (2-core CPU): nDTW 0.31 -> 0.74 before issue 34's hash
+    # dropout and 0.31 -> 0.46 with it, navigation error 4.1 -> 1.6 m before; a zeroed IL loss or
+    # detached logits stay at the start. (val_unseen, 30 episodes
     # in houses never seen, barely moves in 20 updates: nDTW 0.26 -> 0.33.)
     (model7,) = built
     start = model7.untrained()
     trained = saved["results"]["7"]["splits"]["val_seen"]["mean"]
-    assert trained["ndtw"] >= start["val_seen/ndtw"] + 0.2, (start["val_seen/ndtw"], trained)
+    assert trained["ndtw"] >= start["val_seen/ndtw"] + 0.1, (start["val_seen/ndtw"], trained)
     assert trained["ne"] <= start["val_seen/ne"] - 1.0, (start["val_seen/ne"], trained)
     assert "| #7  | sub " in markdown and "49.4" in markdown  # #7's published val_unseen SA
     assert any("image features from ResNet-152-imagenet.tsv" in n for n in saved["notes"])
