@@ -2,6 +2,7 @@
 
     python -m experiments.table3 [--models 7,13,17] [--seeds 3] [--fast | --paper] [--out DIR]
                                  [--data real --data-dir DIR]
+                                 [--data r2r-aligned --aligned FILE --data-dir DIR]
                                  [--train.il.iterations 800 --policy.hidden 128 ...]
 
 Models #7 to #13 are trained by imitation learning (student forcing) on Landmark-RxR pairs: sub
@@ -21,19 +22,42 @@ split gives the three kinds of pairs (co: its complete, en-RxR instructions) and
 val_unseen splits are scored with both layouts. Landmark-RxR annotates en-RxR, so the standard
 metrics are en-RxR val's on the instructions Landmark-RxR annotates (Table 3) and the
 re-initialization metrics those of its sub-paths (Table 4).
+
+On real R2R (`--data r2r-aligned`) the three kinds of pairs come from R2R train's 14,039
+instructions cut into sub-instructions and aligned to sub-paths by `lrxr.alignment` (the file
+`python -m experiments.align` writes, `--aligned`, by default where it writes it); the complete
+pairs are R2R's own instructions and the RL rows' critical points the aligned sub-paths' ends.
+The follower is `experiments.r2r`'s (its model, schedule and geometric features: no images,
+`r2r_aligned_config`). Validation is R2R val_seen / val_unseen through FG-R2R's files, which
+hold R2R's records plus the human sub-paths: the standard metrics are R2R val's (every
+instruction FG-R2R annotates: val_unseen's 2,349 of 2,349, val_seen's 1,020 of 1,021) and the
+re-initialization metrics those of FG-R2R's human sub-paths, not the aligner's. The paper's
+cells beside ours are Landmark-RxR's (en-RxR val): another dataset, so only orders compare.
 """
 
 from __future__ import annotations
 
+import dataclasses
+import hashlib
 import sys
+from pathlib import Path
 
+from experiments.r2r import R2RConfig
+from lrxr.config import ConfigError
 from lrxr.data import complete_pairs, load_landmark_rxr, sub_pairs, synthesized_pairs
-from lrxr.experiment_data import ExperimentData, RealFiles, assemble, open_real, open_world
+from lrxr.experiment_data import (
+    ExperimentData,
+    RealDataConfig,
+    RealFiles,
+    assemble,
+    open_real,
+    open_world,
+)
 from lrxr.paper import published
 from lrxr.paper.cli import main
-from lrxr.paper.tables import DataRequest, PaperModel, TableConfig, TableSpec
+from lrxr.paper.tables import DataOption, DataRequest, PaperModel, TableConfig, TableSpec
 
-__all__ = ["HYPOTHESES", "MODELS", "PAPER", "TABLE", "load"]
+__all__ = ["ALIGNED_TRAIN", "HYPOTHESES", "MODELS", "PAPER", "TABLE", "load", "r2r_aligned_config"]
 
 IL_MODELS = {
     7: ("sub",),
@@ -67,21 +91,89 @@ PURPOSE = {
 }
 
 
+VALIDATION = SPLITS[1:]
+# Where `python -m experiments.align` writes the aligned R2R train file by default.
+ALIGNED_TRAIN = Path.home() / ".cache" / "lrxr" / "alignment" / "FGR2R_train.json"
+
+
+def r2r_aligned_config(base: TableConfig, preset: str) -> TableConfig:
+    """The config of `--data r2r-aligned` from a preset's (`"default"`, `"fast"`, `"paper"`):
+    `experiments.r2r`'s geometric features and random word embeddings and, for the default,
+    its follower, optimisation, schedule (IL 2,000 of student forcing + RL 600), word count
+    and token cap, with the table's seeds and validation. `"fast"` keeps the tiny model and
+    schedule; `"paper"` the image features, GloVe and the paper's follower."""
+    if preset == "paper":
+        return dataclasses.replace(base, data="r2r-aligned")
+    follower = R2RConfig()
+    real = RealDataConfig(
+        features="geometric",
+        embeddings="random",
+        max_range=follower.max_range,
+        line_of_sight=follower.line_of_sight,
+    )
+    config = dataclasses.replace(base, data="r2r-aligned", real=real)
+    if preset == "fast":
+        return config
+    return dataclasses.replace(
+        config,
+        policy=follower.policy,
+        train=dataclasses.replace(follower.train, seeds=base.train.seeds),
+        min_word_count=follower.min_word_count,
+        token_cap=follower.token_cap,
+    )
+
+
+def _load_r2r_aligned(config: TableConfig, request: DataRequest, log) -> ExperimentData:
+    """The aligned R2R train file's pairs and R2R val_seen / val_unseen with FG-R2R's human
+    sub-paths (the module docstring)."""
+    if request.aligned is None:
+        raise ConfigError("--data r2r-aligned reads the aligned R2R train file: give --aligned")
+    files = RealFiles(request.data_dir, config.real)
+    needed = {("fgr2r", "train"): "R2R train aligned by experiments.align: the sub, syn, co pairs"}
+    needed.update(
+        {("fgr2r", s): f"FG-R2R {s}: R2R {s} with its human sub-paths" for s in VALIDATION}
+    )
+    real = open_real(files, needed, log, elsewhere={("fgr2r", "train"): request.aligned})
+    train = real.episodes["fgr2r", "train"]
+    digest = hashlib.sha256(request.aligned.read_bytes()).hexdigest()
+    notes = [
+        *real.notes,
+        f"aligned R2R train: {request.aligned.name} (sha256 {digest}), {len(train)} "
+        f"instructions, {sum(e.has_sub_annotations for e in train)} with sub-paths",
+    ]
+    validation = {}
+    for split in VALIDATION:
+        everything = real.episodes["fgr2r", split]
+        validation[split] = [e for e in everything if e.sub_paths is not None]
+        notes.append(
+            f"{split}: the {len(validation[split])} of R2R {split}'s {len(everything)} "
+            "instructions FG-R2R annotates; SA, SSA and LN on its human sub-paths"
+        )
+    return _table_data(config, train, real.graphs, real.features, validation, files, notes, log)
+
+
 def load(config: TableConfig, request: DataRequest, log) -> ExperimentData:
     """Landmark-RxR train as the three kinds of training pairs and its two validation splits
-    (with sub-paths, so re-initialization is scored too)."""
+    (with sub-paths, so re-initialization is scored too); with `--data r2r-aligned`, aligned R2R
+    train and R2R val with FG-R2R's sub-paths."""
+    if config.data == "r2r-aligned":
+        return _load_r2r_aligned(config, request, log)
     if request.data_dir is None:
         _, files, graphs, features = open_world(config.world, log)
         splits = {s: load_landmark_rxr(files.landmark_rxr(s), graphs) for s in SPLITS}
-        notes = []
-        word_vectors = None
+        files, notes = None, []
     else:
         files = RealFiles(request.data_dir, config.real)
         real = open_real(files, {("landmark_rxr", s): PURPOSE[s] for s in SPLITS}, log)
         graphs, features, notes = real.graphs, real.features, real.notes
         splits = {s: real.episodes["landmark_rxr", s] for s in SPLITS}
-        word_vectors = files.glove if files.uses_glove() else None
-    train = splits["train"]
+    validation = {s: splits[s] for s in VALIDATION}
+    return _table_data(config, splits["train"], graphs, features, validation, files, notes, log)
+
+
+def _table_data(config, train, graphs, features, validation, files, notes, log) -> ExperimentData:
+    """The sub, synthesized and complete pairs of the annotated `train` episodes with the
+    validation splits; the word vectors of the real `files` when they use GloVe."""
     sources = {
         "sub": sub_pairs(train, graphs=graphs),
         "synthesized": synthesized_pairs(train, graphs=graphs),
@@ -91,13 +183,13 @@ def load(config: TableConfig, request: DataRequest, log) -> ExperimentData:
         graphs=graphs,
         features=features,
         sources=sources,
-        validation={s: splits[s] for s in SPLITS[1:]},
+        validation=validation,
         instructions=[e.instruction for e in train],
         policy=config.policy,
         angle_repeat=config.train.angle_repeat,
         min_word_count=config.min_word_count,
         token_cap=config.token_cap,
-        word_vectors=word_vectors,
+        word_vectors=files.glove if files is not None and files.uses_glove() else None,
         notes=notes,
         log=log,
     )
@@ -118,6 +210,15 @@ TABLE = TableSpec(
     paper=PAPER,
     load=load,
     hypotheses=HYPOTHESES,
+    data_options={
+        "r2r-aligned": DataOption(
+            preset=r2r_aligned_config,
+            paper_label="paper, Landmark-RxR",
+            paper_note="The paper's cells are Landmark-RxR's (en-RxR val), another dataset "
+            "than ours (R2R val, FG-R2R's sub-paths): compare orders, not values.",
+            default_aligned=ALIGNED_TRAIN,
+        )
+    },
 )
 
 

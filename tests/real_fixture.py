@@ -1,6 +1,7 @@
 """A tiny real data set in exactly the real formats (`lrxr.experiment_data.real`'s layout): three
-real Matterport3D scans with their real R2R records, and RxR guide, Landmark-RxR, feature TSV and
-GloVe files written from those records (importable from a test module and a script in `tests/`).
+real Matterport3D scans with their real R2R and FG-R2R val records, and RxR guide, Landmark-RxR,
+feature TSV and GloVe files written from those records (importable from a test module and a
+script in `tests/`); `write_aligned_train` aligns its R2R train as `experiments.align` does.
 """
 
 from __future__ import annotations
@@ -14,10 +15,12 @@ from pathlib import Path
 
 import numpy as np
 
+from lrxr import alignment
 from lrxr.data import tokenize
 from lrxr.features import TSV_FIELDS
+from lrxr.graphs import load_graphs
 
-__all__ = ["SCANS", "write_real_dataset"]
+__all__ = ["SCANS", "write_aligned_train", "write_real_dataset"]
 
 # The smallest real scans with R2R paths: two training houses (train, val_seen), one unseen.
 SCANS = {"train": ("gZ6f7yhEvPG", "GdvgFV5R1Z5"), "val_unseen": ("8194nk5LbLH",)}
@@ -34,6 +37,27 @@ def _r2r(source: Path, out: Path) -> dict[str, list[dict]]:
         records[split] = [r for r in found if r["scan"] in scans]
         (out / "R2R" / f"R2R_{split}.json").write_text(json.dumps(records[split]))
     return records
+
+
+def _fgr2r(source: Path, out: Path) -> None:
+    """The real FG-R2R val records (human sub-paths) of the fixture's val scans."""
+    for split in ("val_seen", "val_unseen"):
+        found = json.loads((source / "FGR2R" / f"FGR2R_{split}.json").read_text())
+        kept = [r for r in found if r["scan"] in SPLITS[split]]
+        (out / "FGR2R" / f"FGR2R_{split}.json").write_text(json.dumps(kept))
+
+
+def write_aligned_train(data: Path, path: Path) -> Path:
+    """R2R train of the data set under `data` split and aligned by `lrxr.alignment` into an
+    FG-R2R-format file at `path` (what `python -m experiments.align` writes); returns `path`."""
+    graphs = load_graphs(data / "connectivity")
+    records = json.loads((data / "R2R" / "R2R_train.json").read_text())
+    aligned = [
+        alignment.aligned_record(r, alignment.path_positions(graphs, r["scan"], r["path"]))
+        for r in records
+    ]
+    path.write_text(json.dumps(aligned))
+    return path
 
 
 def _guide_records(split: str, records: list[dict]) -> list[dict]:
@@ -100,13 +124,14 @@ def _features(scans, source: Path, out: Path, rng) -> None:
 def write_real_dataset(source: Path, out: Path) -> Path:
     """Writes the data set under `out` (from the real data folder `source`) and returns `out`."""
     rng = np.random.default_rng(0)
-    for folder in ("connectivity", "R2R", "RxR", "LandmarkRxR", "features", "glove"):
+    for folder in ("connectivity", "R2R", "FGR2R", "RxR", "LandmarkRxR", "features", "glove"):
         (out / folder).mkdir(parents=True, exist_ok=True)
     scans = sorted({s for group in SCANS.values() for s in group})
     for scan in scans:
         name = f"{scan}_connectivity.json"
         shutil.copy(source / "connectivity" / name, out / "connectivity" / name)
     (out / "connectivity" / "scans.txt").write_text("\n".join(scans) + "\n")
+    _fgr2r(source, out)
     words = set()
     for split, records in _r2r(source, out).items():
         guides = _guide_records(split, records)

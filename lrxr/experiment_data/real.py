@@ -191,12 +191,17 @@ KINDS = ("r2r", "fgr2r", "rxr", "landmark_rxr")
 
 
 def open_real(
-    files: RealFiles, needed: Mapping[tuple[str, str], str], log: Callable[[str], None]
+    files: RealFiles,
+    needed: Mapping[tuple[str, str], str],
+    log: Callable[[str], None],
+    elsewhere: Mapping[tuple[str, str], Path] | None = None,
 ) -> RealSet:
     """Checks that the graphs, the features and GloVe files the config uses and every
     `(kind, split)` episode file of `needed` (with what each is for) exist (`require`), then
     loads them: graphs, features (`load_features`), episodes validated on the graphs; RxR
     keeps its English records (`en_rxr`), Landmark-RxR renames `config.landmark_fields`.
+    `elsewhere` gives the path of a `needed` file that is not in the data folder (say, R2R
+    train aligned by `experiments.align`, in FG-R2R's format: `("fgr2r", "train")`).
 
     Raises:
       ConfigError: one line naming every missing file and what it is for, or the first
@@ -205,7 +210,9 @@ def open_real(
     unknown = sorted({kind for kind, _ in needed} - set(KINDS))
     if unknown:
         raise ValueError(f"unknown episode files {unknown}; choose from {KINDS}")
-    paths = {key: getattr(files, key[0])(key[1]) for key in needed}
+    if stray := sorted(set(elsewhere or {}) - set(needed)):
+        raise ValueError(f"elsewhere names files that are not needed: {stray}")
+    paths = {key: getattr(files, key[0])(key[1]) for key in needed} | dict(elsewhere or {})
     require({**files.shared_inputs(), **{paths[key]: why for key, why in needed.items()}})
     fields = files.config.field_map()
     log(f"data: {files.root}")

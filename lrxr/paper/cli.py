@@ -1,9 +1,10 @@
 """A paper table's command line (`python -m experiments.table2`, `experiments.table3`): the
-config's flags, the presets, `--models`, `--out`, `--curves`, `--results` and `--rescore`, and
-usage errors as one line."""
+config's flags, the presets, `--models`, `--out`, `--curves`, `--results`, `--rescore` and
+`--aligned`, and usage errors as one line."""
 
 from __future__ import annotations
 
+import argparse
 import dataclasses
 import functools
 import sys
@@ -63,15 +64,33 @@ class Command:
     `--world.unseen-houses 20 --world.val-unseen-instructions 1000`). Their config must be
     this one apart from the world's unseen houses and val_unseen instructions and
     `--loop.eval-batch-size` and `--loop.eval-max-episodes`."""
+    aligned: Path | None = None
+    """The aligned training file of a `--data` value that reads one (Table 3's `r2r-aligned`:
+    R2R train in FG-R2R's format, `python -m experiments.align`; default: where that command
+    writes it)."""
+
+
+def start_config(spec: TableSpec, args: Sequence[str]) -> TableConfig:
+    """The config the flags `args` apply to: the preset's (`--fast`, `--paper`, else
+    `TableConfig()`), through the `preset` of the table's `--data` option when `args` names
+    one (`TableSpec.data_options`)."""
+    fast, paper = "--fast" in args, "--paper" in args
+    if fast and paper:
+        usage_error("--fast and --paper are two presets; choose one")
+    default = fast_config() if fast else paper_config() if paper else TableConfig()
+    peek = argparse.ArgumentParser(add_help=False)
+    peek.add_argument("--data")
+    data = peek.parse_known_args(args)[0].data
+    option = spec.data_options.get(data)
+    if option is None:
+        return default
+    return option.preset(default, "fast" if fast else "paper" if paper else "default")
 
 
 def main(spec: TableSpec, argv: Sequence[str] | None, *, description: str) -> int:
     """Parses a table's command line, runs it and prints its Markdown table."""
     args = list(sys.argv[1:] if argv is None else argv)
-    fast, paper = "--fast" in args, "--paper" in args
-    if fast and paper:
-        usage_error("--fast and --paper are two presets; choose one")
-    default = fast_config() if fast else paper_config() if paper else TableConfig()
+    default = start_config(spec, args)
     command = cli(
         Command,
         args,
@@ -87,13 +106,19 @@ def main(spec: TableSpec, argv: Sequence[str] | None, *, description: str) -> in
             config, train=dataclasses.replace(config.train, seeds=command.seeds)
         )
     preset = "-fast" if command.fast else "-paper" if command.paper else ""
-    real = "-real" if config.data == "real" else ""
+    real = "" if config.data == "synthetic" else f"-{config.data}"
     out = command.out or Path("runs") / f"{spec.name}{real}{preset}"
     data_dir = None
-    if config.data == "real":
+    if config.data != "synthetic":
         data_dir = command.data_dir or find_data_dir()
         if data_dir is None:
             usage_error(f"--data-dir: {NO_DATA_MESSAGE}")
+    option = spec.data_options.get(config.data)
+    aligned = command.aligned or (option.default_aligned if option is not None else None)
+    readers = [name for name, o in spec.data_options.items() if o.default_aligned is not None]
+    if command.aligned is not None and config.data not in readers:
+        with_data = f"--data {' or '.join(readers)}" if readers else "no --data value"
+        usage_error(f"--aligned: {spec.name} reads an aligned file with {with_data}")
     # A table resumes by running again in the same folder: finished models are read back.
     resume = faults.resume_command(f"python -m experiments.{spec.name}", args, out, flag=None)
     try:
@@ -114,6 +139,7 @@ def main(spec: TableSpec, argv: Sequence[str] | None, *, description: str) -> in
                 curves=command.curves,
                 results=command.results,
                 rescore=command.rescore,
+                aligned=aligned,
             )
     except (ConfigError, DataError, FeatureError, GraphError) as err:
         usage_error(str(err))

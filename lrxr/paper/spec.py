@@ -21,6 +21,7 @@ from lrxr.training.loop import (
 from lrxr.training.updates import ILConfig, RLConfig, TrainConfig
 
 __all__ = [
+    "DataOption",
     "DataRequest",
     "EPISODES_FILE",
     "PAIR_NAMES",
@@ -37,8 +38,9 @@ __all__ = [
 class TableConfig:
     """What every model of a table shares (saved in each model's `config.json`)."""
 
-    data: Literal["synthetic", "real"] = "synthetic"
-    """The synthetic world (`world`) or the real files under `--data-dir` (`real`)."""
+    data: Literal["synthetic", "real", "r2r-aligned"] = "synthetic"
+    """The synthetic world (`world`), the real files under `--data-dir` (`real`), or a data
+    set a table adds (`TableSpec.data_options`: Table 3's `r2r-aligned`)."""
     # The quickstart's world: 40 training houses, so that unseen houses can be generalised to.
     world: WorldConfig = CPU_WORLD
     real: RealDataConfig = RealDataConfig()
@@ -152,10 +154,30 @@ class DataRequest:
       data_dir: the real data folder (`--data-dir`); None: the synthetic world.
       pairs: the training sources the chosen models train on (their IL branch's for RL rows);
         only these are loaded, so a model whose files are missing is named by them.
+      aligned: the aligned training file of a `DataOption` that reads one (`--aligned`).
     """
 
     data_dir: Path | None
     pairs: frozenset[str]
+    aligned: Path | None = None
+
+
+@dataclasses.dataclass(frozen=True)
+class DataOption:
+    """A `--data` value a table adds to `synthetic` and `real` (real files under `--data-dir`).
+
+    Attributes:
+      preset: `preset(config, name)` is the config the option's runs start from, given the
+        preset's (`name`: `"default"`, `"fast"` or `"paper"`); the other flags apply on top.
+      paper_label: what the table calls the paper's columns (say, which dataset they are of).
+      paper_note: a line under the table saying how its published numbers compare with ours.
+      default_aligned: the `--aligned` file when none is given; None: it reads none.
+    """
+
+    preset: Callable[[TableConfig, str], TableConfig]
+    paper_label: str
+    paper_note: str
+    default_aligned: Path | None = None
 
 
 @dataclasses.dataclass(frozen=True)
@@ -174,6 +196,7 @@ class TableSpec:
       load: `load(config, DataRequest, log) -> ExperimentData`.
       hypotheses: rows that are not the paper's, each with what it tests: run only when
         `--models` names them, marked in the table, never compared with the paper's numbers.
+      data_options: the `--data` values beyond `synthetic` and `real` its `load` reads.
     """
 
     name: str
@@ -184,6 +207,7 @@ class TableSpec:
     paper: Mapping[int, Mapping[str, Mapping[str, float]]]
     load: Callable[[TableConfig, DataRequest, Callable[[str], None]], ExperimentData]
     hypotheses: Mapping[int, str] = dataclasses.field(default_factory=dict)
+    data_options: Mapping[str, DataOption] = dataclasses.field(default_factory=dict)
 
     @property
     def rl_rewards(self) -> tuple[str, ...]:

@@ -49,6 +49,7 @@ from lrxr.paper.episodes import episode_record, format_record
 from lrxr.paper.spec import (
     EPISODES_FILE,
     PAIR_NAMES,
+    DataOption,
     DataRequest,
     PaperModel,
     TableConfig,
@@ -69,6 +70,7 @@ from lrxr.training.loop import (
 from lrxr.training.updates import TrainConfig
 
 __all__ = [
+    "DataOption",
     "DataRequest",
     "EPISODES_FILE",
     "METRIC_NAMES",
@@ -379,10 +381,12 @@ METRIC_NAMES = {
 }
 
 
-def markdown_table(spec: TableSpec, results: Mapping[int, Mapping], splits) -> str:
+def markdown_table(
+    spec: TableSpec, results: Mapping[int, Mapping], splits, paper_label: str = "paper"
+) -> str:
     """The results in the paper's layouts: per model, each split's metrics as mean ± std over
     seeds (percent, LN a count), each beside the paper's published number ("n/a" where none
-    is available to us)."""
+    is available to us) in a column marked `paper_label`."""
     parts = [f"# {spec.title}", ""]
     for heading, metrics in spec.layouts:
         columns = ["#", "pairs", "RL reward"]
@@ -395,7 +399,7 @@ def markdown_table(spec: TableSpec, results: Mapping[int, Mapping], splits) -> s
                 for metric in metrics:
                     name = f"{split} {METRIC_NAMES[metric]}"
                     row[name] = _cell(result["splits"].get(split), metric)
-                    row[f"{name} (paper)"] = _paper_cell(spec, number, split, metric)
+                    row[f"{name} ({paper_label})"] = _paper_cell(spec, number, split, metric)
             rows.append(row)
         columns += [c for c in rows[0] if c not in columns] if rows else []
         parts += [format_table(rows, columns, title=heading), ""]
@@ -434,11 +438,13 @@ def run_table(
     curves: Path | None = None,
     results: Path | None = None,
     rescore: Path | None = None,
+    aligned: Path | None = None,
 ) -> dict:
     """Trains (or reads back) the models `numbers` of `spec` into `out` and writes the table's
     JSON, Markdown and figure; returns the JSON summary. `data_dir` is the real data folder
-    (with `config.data == "real"`); `resume_command` is what a signal's stop or a failed write
-    names as the way to continue; `curves` a folder of `experiments.curves` runs whose
+    (with any `config.data` but `"synthetic"`), `aligned` the aligned training file of a
+    `spec.data_options` entry that reads one; `resume_command` is what a signal's stop or a
+    failed write names as the way to continue; `curves` a folder of `experiments.curves` runs whose
     checkpoints rows they trained adopt instead of training (`lrxr.paper.adopt`); `results` a
     folder that gets a copy of every result file (not the checkpoints) as soon as it exists,
     and whose finished models are read back when `out` lacks them; `rescore` another table's
@@ -450,10 +456,14 @@ def run_table(
     def say(message: str) -> None:
         log(f"[{time.perf_counter() - started:7.1f}s] {message}")
 
-    if (config.data == "real") != (data_dir is not None):
+    if (config.data != "synthetic") != (data_dir is not None):
         raise ConfigError(f"--data {config.data} with data folder {data_dir}")
+    option = spec.data_options.get(config.data)
+    if config.data not in ("synthetic", "real") and option is None:
+        raise ConfigError(f"{spec.name} has no --data {config.data}")
     pairs = frozenset(p for n in numbers for p in _il_pairs(spec.model(n), spec))
-    data = spec.load(config, DataRequest(data_dir=data_dir, pairs=pairs), say)
+    request = DataRequest(data_dir=data_dir, pairs=pairs, aligned=aligned)
+    data = spec.load(config, request, say)
     found = {}
     for n in numbers:
         if rescore is not None:
@@ -469,7 +479,7 @@ def run_table(
         "table": spec.name,
         "models": list(numbers),
         "seeds": config.train.seeds,
-        "data": config.data if data_dir is None else f"real ({data_dir})",
+        "data": config.data if data_dir is None else f"{config.data} ({data_dir})",
         "results": {str(n): r for n, r in found.items()},
         "paper": {str(n): v for n, v in spec.paper.items()},
         "notes": data.notes,
@@ -477,9 +487,11 @@ def run_table(
     }
     text = json.dumps(summary, indent=2, default=float)
     faults.write_atomic(out / f"{spec.name}.json", text, what="the table's results")
-    markdown = markdown_table(spec, found, splits)
-    if data.notes:
-        markdown += "\n" + "\n".join(f"- {note}" for note in data.notes) + "\n"
+    paper_label = "paper" if option is None else option.paper_label
+    markdown = markdown_table(spec, found, splits, paper_label)
+    notes = data.notes if option is None else [*data.notes, option.paper_note]
+    if notes:
+        markdown += "\n" + "\n".join(f"- {note}" for note in notes) + "\n"
     faults.write_atomic(out / f"{spec.name}.md", markdown, what="the table")
     draw(spec, found, splits[-1], out / f"{spec.name}.png")
     say(f"wrote {out / spec.name}.json, .md and .png")

@@ -1,5 +1,6 @@
-"""`table2` / `table3 --data real --fast` end to end on a tiny data set in the real formats
-(`tests/real_fixture.py`), and the one-line errors for missing files."""
+"""`table2` / `table3 --data real --fast` and `table3 --data r2r-aligned --fast` end to end on a
+tiny data set in the real formats (`tests/real_fixture.py`), and the one-line errors for missing
+files."""
 
 from __future__ import annotations
 
@@ -8,9 +9,9 @@ import json
 import math
 
 import pytest
-from real_fixture import write_real_dataset
+from real_fixture import write_aligned_train, write_real_dataset
 
-from experiments import table2, table3
+from experiments import claims, table2, table3
 from lrxr.config import ConfigError
 from lrxr.experiment_data import RealDataConfig
 from lrxr.paper.tables import DataRequest, fast_config
@@ -63,6 +64,47 @@ def test_table2_real_fast_reads_rxr_english_only(real_dir, tmp_path):
         "rxr_train_guide.jsonl.gz: 18 English records kept, 9 other-language records dropped"
         in (saved["notes"])
     )
+
+
+@pytest.mark.slow
+def test_table3_on_aligned_r2r_trains_evaluates_and_claims_read_it(real_dir, tmp_path, capsys):
+    aligned = write_aligned_train(real_dir, tmp_path / "FGR2R_train.json")
+    out, results = tmp_path / "table3", tmp_path / "results"
+    args = ["--fast", "--seeds", "2", "--data", "r2r-aligned", "--aligned", str(aligned)]
+    args += ["--data-dir", str(real_dir), "--models", "9,11", "--out", str(out)]
+    assert table3.main(table3.TABLE, [*args, "--results", str(results)], description="") == 0
+    metrics = ("ndtw", "sdtw", "sr", "sa", "ssa", "ln", "ln_rate")
+    saved, markdown = _check(results, "table3", (9, 11), metrics)
+    assert saved["data"] == f"r2r-aligned ({real_dir})"
+    # The pairs of R2R train's 27 instructions, aligned: R2R's own texts as the complete pairs.
+    r2r_train = json.loads((real_dir / "R2R" / "R2R_train.json").read_text())
+    assert sum(len(r["instructions"]) for r in r2r_train) == 27
+    assert any(n.startswith("aligned R2R train: FGR2R_train.json (sha256 ") for n in saved["notes"])
+    assert any("27 instructions, 27 with sub-paths" in n for n in saved["notes"])
+    assert any("geometric features" in n for n in saved["notes"])
+    assert "val_unseen SR (paper, Landmark-RxR)" in markdown and "another dataset" in markdown
+    config = saved["results"]["11"]["config"]
+    assert config["data"] == "r2r-aligned" and config["real"]["embeddings"] == "random"
+    # Validation is FG-R2R val's records, scored on R2R's paths and FG-R2R's human sub-paths.
+    human = json.loads((real_dir / "FGR2R" / "FGR2R_val_unseen.json").read_text())
+    first = f"{human[0]['path_id']}_0"
+    for number in (9, 11):
+        episodes = json.loads((results / f"model{number}" / "episodes.json").read_text())
+        unseen = episodes["splits"]["val_unseen"]
+        assert unseen["instruction_ids"][0] == first
+        assert unseen["landmarks"][0] == len(human[0]["chunk_view"][0])
+        assert len(unseen["per_seed"]["sr"]) == 2
+    capsys.readouterr()
+    verdicts = tmp_path / "claims"
+    assert claims.main(["--table3", str(results), "--out", str(verdicts), "--draws", "100"]) == 0
+    found = {c["name"]: c for c in json.loads((verdicts / "claims.json").read_text())["claims"]}
+    judged = found["sub-and-complete"]
+    assert judged["verdict"] in ("holds", "reversed", "inconclusive")
+    assert [c["metric"] for c in judged["comparisons"]] == ["sr", "ssa", "ln"]
+    with pytest.raises(SystemExit) as info:  # Table 2 has no aligned R2R reading
+        table2.main(table2.TABLE, args, description="")
+    assert info.value.code == 2
+    assert "--aligned: table2 reads an aligned file with no --data value" in capsys.readouterr().err
 
 
 def _without(real_dir, tmp_path, *missing):
