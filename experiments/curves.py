@@ -5,6 +5,7 @@ the tables run at.
                                  [--every 250] [--window 1000] [--min-gain 0.01]
                                  [--il-cap 3000] [--rl-cap 1500] [--fast]
                                  [--out ~/runs/curves] [--results DIR]
+                                 [--data r2r-aligned [--aligned FILE] [--data-dir DIR]]
 
 Each IL model of `--il-models` (Table 3's rows: #9 co, #13 sub + syn + co) trains with the
 table's config (`lrxr.paper.tables.TableConfig`: the synthetic world, the CPU follower, 3 seeds
@@ -24,6 +25,10 @@ once, with `curves.json`, `curves.md` and `curves.png` (SR, nDTW, SA and LN agai
 both splits) once all are there. A run stopped at any point continues from where it was, and a
 finished curve is read back, never retrained. A table run with `--curves <out>` adopts these
 checkpoints for the rows the curves trained (`lrxr.paper.adopt`) instead of training them again.
+
+`--data r2r-aligned` trains the curves on Table 3's real-R2R reading (`experiments.table3`:
+aligned R2R train, R2R val with FG-R2R's sub-paths, `table3.r2r_aligned_config`'s follower), so
+that `table3 --data r2r-aligned --curves <out>` adopts them.
 """
 
 from __future__ import annotations
@@ -35,6 +40,7 @@ import sys
 import time
 from collections.abc import Callable, Mapping, Sequence
 from pathlib import Path
+from typing import Literal
 
 import numpy as np
 
@@ -42,6 +48,7 @@ from experiments import table3
 from lrxr import faults, plots
 from lrxr.checkpoint import Checkpointer
 from lrxr.config import ConfigError, cli, to_dict, usage_error, writable_dir
+from lrxr.data.location import NO_DATA_MESSAGE, find_data_dir
 from lrxr.experiment_data import ExperimentData
 from lrxr.paper.adopt import curve_name
 from lrxr.paper.tables import (
@@ -145,6 +152,29 @@ class CurvesCommand:
     """Checkpoints and metrics logs (keep it outside the repository)."""
     results: Path | None = None
     """Where the curves' JSON, Markdown and figure go (default: `out`)."""
+    data: Literal["synthetic", "r2r-aligned"] = "synthetic"
+    """The synthetic world, or Table 3's aligned R2R (`experiments.table3`)."""
+    aligned: Path = table3.ALIGNED_TRAIN
+    """With `--data r2r-aligned`: the aligned R2R train file (`python -m experiments.align`)."""
+    data_dir: Path | None = None
+    """With `--data r2r-aligned`: the real data folder (default `$LRXR_DATA_DIR`, else
+    ../shared/data)."""
+
+    def table_config(self) -> TableConfig:
+        """The table config the curves train with: the table's, or its `--fast` preset's."""
+        config = fast_config() if self.fast else TableConfig()
+        if self.data == "synthetic":
+            return config
+        return table3.r2r_aligned_config(config, "fast" if self.fast else "default")
+
+    def request(self, pairs: frozenset[str]) -> DataRequest:
+        """What `table3.load` is asked for: `pairs` of the synthetic world or the real data."""
+        if self.data == "synthetic":
+            return DataRequest(data_dir=None, pairs=pairs)
+        data_dir = self.data_dir or find_data_dir()
+        if data_dir is None:
+            raise ConfigError(f"--data-dir: {NO_DATA_MESSAGE}")
+        return DataRequest(data_dir=data_dir, pairs=pairs, aligned=self.aligned)
 
 
 def _train_curve(
@@ -244,7 +274,7 @@ def run_curves(command: CurvesCommand, config: TableConfig, log=print) -> dict:
     if rewards and command.branch not in il_models:
         raise ConfigError(f"--branch {command.branch} must be one of --il-models")
     pairs = frozenset(p for n in il_models for p in table3.TABLE.model(n).pairs)
-    data: ExperimentData = table3.load(config, DataRequest(data_dir=None, pairs=pairs), log)
+    data: ExperimentData = table3.load(config, command.request(pairs), log)
     curves: dict[str, Curve] = {}
     for number in il_models:
         model = table3.TABLE.model(number)
@@ -379,7 +409,7 @@ def draw(curves: Mapping[str, Curve], path: Path) -> Path:
 def main(argv: Sequence[str] | None = None) -> int:
     args = list(sys.argv[1:] if argv is None else argv)
     command = cli(CurvesCommand, args, description=__doc__, prog="python -m experiments.curves")
-    config = fast_config() if command.fast else TableConfig()
+    config = command.table_config()
     try:
         writable_dir(command.out)
         resume = faults.resume_command("python -m experiments.curves", args, command.out, flag=None)

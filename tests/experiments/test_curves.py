@@ -2,12 +2,17 @@
 
 from __future__ import annotations
 
+import dataclasses
+
 import numpy as np
 import pytest
 from hypothesis import given
 from hypothesis import strategies as st
 
-from experiments.curves import Curve, plateau, schedule_of
+from experiments import table3
+from experiments.curves import Curve, CurvesCommand, plateau, schedule_of
+from experiments.r2r import R2RConfig
+from lrxr.paper.cli import start_config
 
 EVERY = 250
 
@@ -73,3 +78,19 @@ def test_a_curve_round_trips_through_json(stop):
     saved = json.loads(json.dumps(curve.to_json()))
     assert saved["schedule"] == curve.schedule
     assert Curve.from_json(saved) == curve
+
+
+@pytest.mark.parametrize("fast", [False, True])
+def test_curves_on_aligned_r2r_train_the_config_table3_adopts_them_with(fast, tmp_path):
+    command = CurvesCommand(data="r2r-aligned", fast=fast, data_dir=tmp_path)
+    preset = ["--fast"] if fast else []
+    expected = start_config(table3.TABLE, [*preset, "--data", "r2r-aligned"])
+    assert command.table_config() == expected
+    assert expected.data == "r2r-aligned" and expected.real.features == "geometric"
+    if not fast:  # experiments.r2r's follower and schedule, the table's 3 seeds
+        follower = R2RConfig()
+        assert expected.policy == follower.policy and expected.token_cap == follower.token_cap
+        assert expected.train == dataclasses.replace(follower.train, seeds=3)
+    request = command.request(frozenset({"sub"}))
+    assert request.data_dir == tmp_path and request.aligned == table3.ALIGNED_TRAIN
+    assert CurvesCommand().request(frozenset()).data_dir is None
