@@ -105,7 +105,7 @@ def compare(before: list[dict], after: list[dict], *, draws: int = 4000) -> list
     return rows
 
 
-def markdown(rows: list[dict], before: list[dict], after: list[dict], split: str) -> str:
+def markdown(rows: list[dict], before: list[dict], split: str) -> str:
     table = format_table(
         [
             {
@@ -151,7 +151,7 @@ def main(argv=None) -> int:
                 f"its metrics.json {s['metrics_json']}"
             )
     rows = compare(sides["before"], sides["after"])
-    text = markdown(rows, sides["before"], sides["after"], args.split)
+    text = markdown(rows, sides["before"], args.split)
     print(text)
     if args.markdown:
         args.markdown.write_text(text)

@@ -119,9 +119,7 @@ def split_visual(features: jax.Array, angle_size: int, rate: float, key: jax.Arr
     EnvDrop-style scoring reads the two through `raw_scores`); no dropout when `key` is None."""
     split = features.shape[-1] - angle_size
     visual, angles = features[..., :split], features[..., split:]
-    if key is not None and rate > 0.0:
-        visual = byte_dropout(key, visual, rate)
-    return visual, angles
+    return dropout(visual, rate, key), angles
 
 
 def raw_scores(query: jax.Array, visual: jax.Array, angles: jax.Array) -> jax.Array:
