@@ -23,8 +23,11 @@ verdict read from the interval:
 A claim (a conjunction of its comparisons) holds when every comparison holds, is reversed when
 any is reversed, and is inconclusive otherwise. A claim whose models have no `episodes.json`
 (or whose table folder is not given) is listed as *not run* with the missing files named, so a
-partial campaign still gives the claims it can; a file that exists but is malformed, or two
-models scored on different episodes, is an error naming the file.
+partial campaign still gives the claims it can; beside a claim not run, the comparisons whose two
+models did run are shown with what they say together (`partial`), and an ordering with models
+missing gets Kendall's tau over the models that ran (at least 3). An inconclusive comparison says
+how many times the data would decide it (`lrxr.paper.claims.data_to_decide`). A file that
+exists but is malformed, or two models scored on different episodes, is an error naming the file.
 
 At the top of `CLAIMS.md`: Kendall's tau-b between the paper's val_unseen values and ours, per
 metric, over Table 2's #1-#6 (SR, nDTW) and Table 3's #7-#13 and #14-#18 (SR, nDTW, SA, LN),
@@ -65,6 +68,7 @@ from lrxr.paper.claims import (
     Claim,
     Comparison,
     compute,
+    data_to_decide,
     paper_difference,
     paper_value,
     table_flag,
@@ -84,6 +88,7 @@ __all__ = [
     "Claim",
     "Comparison",
     "compute",
+    "data_to_decide",
     "main",
     "paper_difference",
     "paper_value",
@@ -107,6 +112,11 @@ def _orderings_table(orderings: Sequence[Mapping]) -> str:
     for row in orderings:
         models = f"#{row['models'][0]}-#{row['models'][-1]}"
         tau = row.get("tau")
+        if tau is None and "partial" in row:
+            # Over the models that ran: a weaker test of the paper's order, said so.
+            models = "#" + ", #".join(str(m) for m in row["partial"]["models"])
+            models += f" ({len(row['partial']['models'])} of {len(row['models'])})"
+            tau = row["partial"]["tau"]
         if tau is None:
             missing = row["missing"]
             files = f"{len(missing)} of {len(row['models'])} episodes.json missing"
@@ -124,10 +134,23 @@ def _orderings_table(orderings: Sequence[Mapping]) -> str:
 
 def _counts(claim: Mapping) -> str:
     """`"3 holds, 1 reversed, 2 inconclusive"` of a claim's comparisons ("" when not run)."""
-    verdicts = [c.get("verdict") for c in claim["comparisons"]]
-    if claim["missing"]:
+    verdicts = [c["verdict"] for c in claim["comparisons"] if "verdict" in c]
+    if not verdicts:
         return ""
-    return ", ".join(f"{verdicts.count(v)} {v}" for v in ("holds", "reversed", "inconclusive"))
+    counts = ", ".join(f"{verdicts.count(v)} {v}" for v in ("holds", "reversed", "inconclusive"))
+    if claim["missing"]:
+        counts += f" of the {len(verdicts)} of {len(claim['comparisons'])} run"
+    return counts
+
+
+def _to_decide(comparison: Mapping) -> str:
+    """How much more data an inconclusive comparison needs (`lrxr.paper.claims.data_to_decide`)."""
+    if comparison.get("verdict") != "inconclusive":
+        return ""
+    factor = comparison["data_to_decide"]
+    if factor is None:
+        return "none (estimate at the threshold)"
+    return "> 100x" if factor > 100 else f"{factor:.1f}x"
 
 
 def _claim_section(claim: Mapping) -> list[str]:
@@ -135,12 +158,23 @@ def _claim_section(claim: Mapping) -> list[str]:
     if claim["missing"]:
         missing = claim["missing"]
         what = missing[0] if missing[0].startswith("no --") else "missing " + "; ".join(missing)
-        return [*parts, f"**not run**: {what}", ""]
-    n = len(claim["comparisons"])
-    counts = f"{n} comparison{'s' if n > 1 else ''}: {_counts(claim)}"
-    parts += [f"**{claim['verdict']}** ({counts})", ""]
+        parts.append(f"**not run**: {what}")
+        if "partial" not in claim:
+            return [*parts, ""]
+        parts += [
+            "",
+            f"The comparisons whose two models ran ({_counts(claim)}) say "
+            f"**{claim['partial']['verdict']}**; the claim needs them all.",
+        ]
+    else:
+        n = len(claim["comparisons"])
+        counts = f"{n} comparison{'s' if n > 1 else ''}: {_counts(claim)}"
+        parts.append(f"**{claim['verdict']}** ({counts})")
+    parts.append("")
     rows = []
     for c in claim["comparisons"]:
+        if "verdict" not in c:
+            continue
         metric, cited = c["metric"], c["cited"]
         rows.append(
             {
@@ -152,6 +186,7 @@ def _claim_section(claim: Mapping) -> list[str]:
                 "ours": _signed(c["ours"]["estimate"], metric),
                 "95% CI": _ci(c["ours"], metric),
                 "verdict": c["verdict"],
+                "to decide": _to_decide(c),
             }
         )
     return [*parts, format_table(rows), ""]
@@ -179,7 +214,12 @@ def render(result: Mapping, command: str) -> str:
         f'threshold (0, or {NO_BETTER_MARGIN:g} points for "no better than"), is *reversed* '
         "when it lies entirely on the other side and is *inconclusive* otherwise; a claim holds "
         "when all its comparisons hold and is reversed when any is reversed. `paper` is the "
-        "difference in the paper's tables, `text` the one its text states where it states one."
+        "difference in the paper's tables, `text` the one its text states where it states one. "
+        "`to decide`: for an inconclusive comparison, how many times the data (episodes and "
+        "seeds together) would put its interval off the threshold if the estimate stayed and "
+        "the interval shrank as one over the square root of the data. A claim with a model "
+        "missing gets no verdict; the comparisons whose two models ran are shown beside it, "
+        "and Kendall's tau of a group with models missing is over the models that ran."
     )
     lines = [
         "# The paper's section 6.2 claims on our runs",

@@ -35,6 +35,7 @@ __all__ = [
     "Claim",
     "Comparison",
     "compute",
+    "data_to_decide",
     "paper_difference",
     "paper_value",
     "table_flag",
@@ -44,6 +45,7 @@ SPLIT = "val_unseen"
 LOWER_IS_BETTER = frozenset({"ln", "ln_rate"})
 COUNTS = frozenset({"ln"})  # differences in counts; the other metrics in percentage points
 NO_BETTER_MARGIN = 2.0  # percentage points
+MIN_PARTIAL_MODELS = 3  # Kendall's tau over fewer models than this says nothing
 # "table3_sub4": Tables 3 + 4 rerun on a world with about 4 sub-instructions per instruction (a
 # hypothesis run: `experiments/results/table3_il3000_rl1500_sub4/COMMAND.md`).
 TableName = Literal["table2", "table3", "table3_sub4"]
@@ -241,6 +243,12 @@ class _Runs:
             return [f"no {table_flag(table)} folder given"]
         return [str(self.path(table, m)) for m in models if self.get(table, m) is None]
 
+    def ran(self, table: TableName, models: Sequence[int]) -> list[int]:
+        """The `models` whose episodes exist (none when the table folder is not given)."""
+        if self.folders.get(table) is None:
+            return []
+        return [m for m in models if self.get(table, m) is not None]
+
     def get(self, table: TableName, model: int) -> ModelEpisodes | None:
         if (table, model) not in self.read:
             path = self.path(table, model)
@@ -291,10 +299,14 @@ def compute(folders: Mapping[TableName, Path | None], *, draws: int = 4000, seed
         for metric in metrics:
             row = {"table": table, "models": list(models), "metric": metric, "missing": missing}
             if not missing:
-                reference = [paper_value(table, m, metric) for m in models]
-                tau = stats.tau_interval(reference, runs.metrics(table, models, metric), **options)
-                # NaN (every value tied, as with identical models) is null in JSON.
-                row["tau"] = {k: None if v != v else v for k, v in dataclasses.asdict(tau).items()}
+                row["tau"] = _tau(table, models, metric, runs, options)
+            else:
+                ran = runs.ran(table, models)
+                if len(ran) >= MIN_PARTIAL_MODELS:
+                    row["partial"] = {
+                        "models": ran,
+                        "tau": _tau(table, ran, metric, runs, options),
+                    }
             orderings.append(row)
     claims = [_claim_record(claim, runs, options, paper=True) for claim in CLAIMS]
     hypotheses = [_claim_record(claim, runs, options, paper=False) for claim in HYPOTHESES]
@@ -331,12 +343,38 @@ def _claim_record(claim: Claim, runs: _Runs, options: Mapping, *, paper: bool) -
             "side": side,
             "threshold": threshold,
         }
-        if not missing:
+        if set(runs.ran(claim.table, (comparison.a, comparison.b))) == {comparison.a, comparison.b}:
             a, b = runs.metrics(claim.table, (comparison.a, comparison.b), comparison.metric)
             found = _scaled(stats.paired_difference(a, b, **options), _units(comparison.metric))
             row["ours"] = dataclasses.asdict(found)
             row["verdict"] = stats.verdict(found, side, threshold)
+            if row["verdict"] == "inconclusive":
+                row["data_to_decide"] = data_to_decide(found, threshold)
         record["comparisons"].append(row)
+    verdicts = [c["verdict"] for c in record["comparisons"] if "verdict" in c]
     if not missing:
-        record["verdict"] = _claim_verdict([c["verdict"] for c in record["comparisons"]])
+        record["verdict"] = _claim_verdict(verdicts)
+    elif verdicts:
+        # A partial campaign: what the comparisons whose two models ran say, never the claim's
+        # verdict (which needs them all).
+        record["partial"] = {"verdict": _claim_verdict(verdicts), "run": len(verdicts)}
     return record
+
+
+def _tau(table: TableName, models: Sequence[int], metric: str, runs: _Runs, options) -> dict:
+    reference = [paper_value(table, m, metric) for m in models]
+    tau = stats.tau_interval(reference, runs.metrics(table, models, metric), **options)
+    # NaN (every value tied, as with identical models) is null in JSON.
+    return {k: None if v != v else v for k, v in dataclasses.asdict(tau).items()}
+
+
+def data_to_decide(interval: stats.Interval, threshold: float) -> float | None:
+    """How many times the data (episodes and seeds together) an inconclusive comparison needs
+    before its interval leaves `threshold`, if the estimate stayed where it is and the
+    interval shrank as one over the square root of the data; None for an estimate at the
+    threshold (no amount decides it)."""
+    gap = interval.estimate - threshold
+    if gap == 0:
+        return None
+    reach = interval.estimate - interval.low if gap > 0 else interval.high - interval.estimate
+    return max(1.0, (reach / abs(gap)) ** 2)

@@ -8,6 +8,7 @@ import numpy as np
 import pytest
 
 from experiments import claims
+from lrxr import stats
 from lrxr.paper.episodes import format_record
 
 EPISODES, SEEDS = 200, 2
@@ -121,6 +122,7 @@ def test_the_papers_own_numbers_make_every_claim_hold(paper_like, tmp_path):
         "+7.1",
         "[+7.1, +7.1]",
         "holds",
+        "",  # to decide: only an inconclusive comparison needs more data
     ]
     assert _row(markdown, "#11 - #9", "SSA")[1:3] == ["+3.3", "+3.5"]
     assert _row(markdown, "#4 - #1", "SR")[0] == "< 2"
@@ -162,7 +164,7 @@ def test_the_four_sub_instruction_world_is_its_own_folder(tmp_path):
     assert claims.main(["--table3-sub4", str(folder), "--out", str(out), "--draws", "200"]) == 0
     markdown = (out / "CLAIMS.md").read_text()
     assert "synthesized-pairs-with-four-sub-instructions" in markdown
-    assert _row(markdown, "#8 - #9", "SR")[-1] == "reversed"
+    assert _row(markdown, "#8 - #9", "SR")[-2] == "reversed"
 
 
 def test_a_swapped_pair_of_models_reverses_what_it_should(tmp_path):
@@ -236,3 +238,42 @@ def test_missing_models_are_named_and_bad_files_are_errors(tmp_path, capsys):
     with pytest.raises(SystemExit):
         claims.main(["--table3", str(table3), "--out", str(out)])
     assert "val_unseen/sr has shape (1, 1), expected (2, 200)" in capsys.readouterr().err
+
+
+def test_a_partial_campaign_shows_the_comparisons_and_the_order_of_what_ran(tmp_path):
+    # The IL rows the real-R2R campaign runs first, scored as the paper's: every claim that
+    # needs #10-#12 stays "not run", but its comparisons among #7, #8, #9, #13 are computed.
+    ran = (7, 8, 9, 13)
+    table3 = _folder(tmp_path / "table3", "table3", ran)
+    result = claims.compute({"table3": table3}, draws=200)
+    syn = _by_name(result)["synthesized-pairs"]
+    assert syn["verdict"] == "not run"
+    assert syn["missing"] == [str(table3 / "model12" / "episodes.json")]
+    computed = [c for c in syn["comparisons"] if "verdict" in c]
+    assert {c["b"] for c in computed} == {7, 9}
+    # The paper's own #8 against #7 and #9 (exact differences, so each verdict is the sign).
+    for c in computed:
+        expected = "holds" if (c["paper"] > 0) == (c["side"] == "above") else "reversed"
+        assert c["verdict"] == expected, c
+    assert syn["partial"] == {"verdict": "holds", "run": 12}  # the paper's #8 beats both
+    assert "partial" not in _by_name(result)["soft-focal-reward"]  # no RL row ran
+    il = [r for r in result["orderings"] if r["models"][0] == 7]
+    assert all("tau" not in r and r["partial"]["models"] == list(ran) for r in il)
+    assert all(r["partial"]["tau"]["estimate"] == pytest.approx(1.0) for r in il)
+    markdown = claims.render(result, "cmd")
+    assert "#7, #8, #9, #13 (4 of 7)" in markdown
+    assert "say **holds**; the claim needs them all" in markdown
+    assert _row(markdown, "#8 - #9", "SR")[-2:] == ["holds", ""]
+    # Swapped (#8 scores as the paper's #9 and back): the partial verdict turns.
+    swapped = _folder(tmp_path / "swapped", "table3", ran, swap={8: 9, 9: 8})
+    found = _by_name(claims.compute({"table3": swapped}, draws=200))["synthesized-pairs"]
+    assert found["verdict"] == "not run" and found["partial"]["verdict"] == "reversed"
+
+
+def test_data_to_decide_scales_the_interval_by_the_square_root_of_the_data():
+    interval = stats.Interval(estimate=1.0, low=-1.0, high=3.0, level=0.95, draws=100)
+    assert claims.data_to_decide(interval, 0.0) == pytest.approx(4.0)  # half-width 2, gap 1
+    below = stats.Interval(estimate=-0.5, low=-2.0, high=1.0, level=0.95, draws=100)
+    assert claims.data_to_decide(below, 0.0) == pytest.approx(9.0)
+    assert claims.data_to_decide(below, 2.0) == pytest.approx(1.0)  # already off the threshold
+    assert claims.data_to_decide(interval, 1.0) is None
