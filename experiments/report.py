@@ -268,9 +268,21 @@ def claims(folder: str, results: Path, *, hypotheses: bool = False) -> str:
                     "paper": "" if comparison["paper"] is None else f"{comparison['paper']:+.1f}",
                     "ours [95% CI]": _interval(comparison["ours"]),
                     "verdict": comparison["verdict"],
+                    "data to decide": _to_decide(comparison),
                 }
             )
-    return _table(rows, ["claim", "comparison", "metric", "paper", "ours [95% CI]", "verdict"])
+    columns = ["claim", "comparison", "metric", "paper", "ours [95% CI]", "verdict"]
+    return _table(rows, [*columns, "data to decide"])
+
+
+def _to_decide(comparison: Mapping) -> str:
+    """An inconclusive comparison's `data_to_decide` (`lrxr.paper.claims`) as `4.0x`."""
+    if comparison["verdict"] != "inconclusive" or "data_to_decide" not in comparison:
+        return ""  # decided, or a claims.json older than the estimate
+    factor = comparison["data_to_decide"]
+    if factor is None:
+        return "never (no effect)"
+    return "> 100x" if factor > 100 else f"{factor:.1f}x"
 
 
 def claim_verdicts(folder: str, results: Path, *, statements: bool = False) -> str:
@@ -305,11 +317,92 @@ def orderings(folder: str, results: Path) -> str:
     return _table(rows, ["table", "models", "metric", "tau [95% CI]"])
 
 
-def curves(results: Path) -> str:
+_VERDICT_COUNTS = ("holds", "reversed", "inconclusive")
+
+
+def _verdict_cell(claim: Mapping) -> str:
+    """`reversed (6 / 11 / 1)`: the claim's verdict and its comparisons' holds / reversed /
+    inconclusive counts; for a claim with a model missing, what the comparisons that ran say."""
+    verdicts = [c["verdict"] for c in claim["comparisons"] if "verdict" in c]
+    counts = " / ".join(str(verdicts.count(v)) for v in _VERDICT_COUNTS)
+    if not claim["missing"]:
+        return f"{claim['verdict']} ({counts})"
+    if "partial" not in claim:
+        return "not run"
+    n = len(claim["comparisons"])
+    return f"not run; {len(verdicts)} of {n} ran: {claim['partial']['verdict']} ({counts})"
+
+
+def _paper_cell(claim: Mapping) -> str:
+    """What the paper's own table differences say of the claim, with the same rules."""
+    verdicts = []
+    for c in claim["comparisons"]:
+        on_side = (
+            c["paper"] > c["threshold"] if c["side"] == "above" else c["paper"] < c["threshold"]
+        )
+        verdicts.append("holds" if on_side else "reversed")
+    counts = " / ".join(str(verdicts.count(v)) for v in _VERDICT_COUNTS)
+    verdict = "reversed" if "reversed" in verdicts else "holds"
+    return f"{verdict} ({counts})"
+
+
+def claims_side_by_side(columns: Mapping[str, str], results: Path) -> str:
+    """One line per claim of the paper: its verdict on the paper's own tables and on each run
+    of `columns` (`{heading: claims folder}`), with the holds / reversed / inconclusive counts
+    of its comparisons."""
+    found = {
+        heading: _field(
+            _read(results, f"{folder}/claims.json"), "claims", file=f"{folder}/claims.json"
+        )
+        for heading, folder in columns.items()
+    }
+    first = next(iter(found.values()))
+    rows = []
+    for i, claim in enumerate(first):
+        row = {"claim": claim["name"], "paper (its tables)": _paper_cell(claim)}
+        for heading, claims_of in found.items():
+            if claims_of[i]["name"] != claim["name"]:
+                raise ReportError(f"{columns[heading]}/claims.json: claims in another order")
+            row[heading] = _verdict_cell(claims_of[i])
+        rows.append(row)
+    return _table(rows, list(rows[0]))
+
+
+def _tau_cell(ordering: Mapping) -> str:
+    if ordering.get("tau") is not None:
+        return _interval(ordering["tau"], 2)
+    if "partial" in ordering and ordering["partial"]["tau"]["estimate"] is not None:
+        models = ", ".join(f"#{m}" for m in ordering["partial"]["models"])
+        return f"{_interval(ordering['partial']['tau'], 2)} over {models}"
+    return "not run"
+
+
+def orderings_side_by_side(columns: Mapping[str, str], results: Path) -> str:
+    """Kendall's tau against the paper's order per group of models and metric, for each run
+    of `columns` (over the models that ran where some did not)."""
+    found = {
+        heading: _field(
+            _read(results, f"{folder}/claims.json"), "orderings", file=f"{folder}/claims.json"
+        )
+        for heading, folder in columns.items()
+    }
+    rows = []
+    for i, ordering in enumerate(next(iter(found.values()))):
+        row = {
+            "models": f"#{ordering['models'][0]}-#{ordering['models'][-1]}",
+            "metric": METRIC_NAMES[ordering["metric"]],
+        }
+        for heading, orderings_of in found.items():
+            row[heading] = _tau_cell(orderings_of[i])
+        rows.append(row)
+    return _table(rows, list(rows[0]))
+
+
+def curves(results: Path, folder: str = "curves") -> str:
     """Each learning curve: its phase, its last step, its final seed-mean val_seen SR and the
     gain over the plateau rule's window."""
-    data = _read(results, "curves/curves.json")
-    rule = _field(data, "rule", file="curves/curves.json")
+    data = _read(results, f"{folder}/curves.json")
+    rule = _field(data, "rule", file=f"{folder}/curves.json")
     metric = rule["metric"]
     rows = []
     for name, curve in data["curves"].items():
