@@ -36,7 +36,7 @@ import tyro
 
 from lrxr import baselines, faults, plots, sharding
 from lrxr.checkpoint import read_config
-from lrxr.config import ConfigError, cli, from_dict, usage_error, writable_dir
+from lrxr.config import ConfigError, cli, config_dict, from_dict, usage_error, writable_dir
 from lrxr.data import complete_pairs, load_landmark_rxr, sub_pairs, synthesized_pairs
 from lrxr.experiment_data import DATA_FIELDS as DATA_FIELDS  # what `data_policy` fills
 from lrxr.experiment_data import assemble, open_world
@@ -282,7 +282,7 @@ def run(
         "best_step": result.best_step,
         "world": str(root),
         "plot": str(plot_path),
-        "config": dataclasses.asdict(config),
+        "config": config_dict(config),
         "history": result.history,
     }
     if sharding.is_writer():

@@ -10,7 +10,7 @@ returns; a failed write (a full disk, an unwritable folder) is a `lrxr.faults.Wr
 the step, and the folder keeps every step saved before it. This module adds four things:
 
 - `config.json` beside the step folders (the brax habit): the run's config dataclass as
-  `dataclasses.asdict`, so a folder of checkpoints says how it was made (`read_config`).
+  `lrxr.config.config_dict`, so a folder of checkpoints says how it was made (`read_config`).
 - Typed PRNG keys (`jax.random.key`) in the saved pytree: stored as their `jax.random.key_data`
   and re-wrapped on restore with the template's implementation. Raw `uint32` keys
   (`jax.random.PRNGKey`) are ordinary arrays. The pytree side of this and the next point lives
@@ -54,6 +54,7 @@ from lrxr.checkpoint_tree import (
     tree_spec,
     wrap_keys,
 )
+from lrxr.config import config_dict
 from lrxr.metrics_log import decode_metrics, json_safe, scalar_metrics
 
 __all__ = [
@@ -110,7 +111,7 @@ _ABSL_LOGGER = logging.getLogger("absl")  # orbax logs through absl
 
 def _config_dict(config: Any) -> dict[str, Any]:
     if dataclasses.is_dataclass(config) and not isinstance(config, type):
-        config = dataclasses.asdict(config)
+        config = config_dict(config)  # `dataclasses.asdict` without unused added fields
     if not isinstance(config, Mapping):
         raise TypeError(f"config must be a dataclass or a mapping, got {type(config).__name__}")
     return dict(config)

@@ -1,10 +1,14 @@
 """Configs at the edge: a `tyro` command line over the frozen dataclasses, `config.json` back.
 
 `cli` turns a nested config into flags (`--train.il.iterations 2000 --policy.hidden 256`) with
-a typed `--help`; `to_dict` is what `config.json` holds and `from_dict` reads it back.
+a typed `--help`; `to_dict` is what `config.json` holds and `from_dict` reads it back. A field
+made with `added_field` (an option added after results were recorded) is left out of `to_dict`
+while it holds its default, so a config that does not use it writes exactly the dictionary it
+wrote before the field existed, and runs and results recorded then still compare equal.
 """
 
 import contextlib
+import copy
 import dataclasses
 import json
 import os
@@ -17,9 +21,46 @@ from typing import Any, Literal, NoReturn, TypeVar
 
 import tyro
 
-__all__ = ["ConfigError", "cli", "from_dict", "to_dict", "usage_error", "writable_dir"]
+__all__ = [
+    "ConfigError",
+    "added_field",
+    "cli",
+    "config_dict",
+    "from_dict",
+    "to_dict",
+    "usage_error",
+    "writable_dir",
+]
 
 T = TypeVar("T")
+
+_OMIT_DEFAULT = "lrxr.omit_default"
+
+
+def added_field(default: Any) -> Any:
+    """A dataclass field with an immutable `default` that `to_dict` / `config_dict` leave
+    out while it holds that default (see the module docstring)."""
+    return dataclasses.field(default=default, metadata={_OMIT_DEFAULT: True})
+
+
+def config_dict(config: Any) -> Any:
+    """`dataclasses.asdict(config)` without the `added_field`s at their defaults (other values
+    are copied as `asdict` copies them)."""
+    if dataclasses.is_dataclass(config) and not isinstance(config, type):
+        out = {}
+        for field in dataclasses.fields(config):
+            value = getattr(config, field.name)
+            if field.metadata.get(_OMIT_DEFAULT) and value == field.default:
+                continue
+            out[field.name] = config_dict(value)
+        return out
+    if isinstance(config, tuple) and hasattr(config, "_fields"):  # a NamedTuple
+        return type(config)(*(config_dict(v) for v in config))
+    if isinstance(config, list | tuple):
+        return type(config)(config_dict(v) for v in config)
+    if isinstance(config, dict):
+        return type(config)((config_dict(k), config_dict(v)) for k, v in config.items())
+    return copy.deepcopy(config)
 
 
 class ConfigError(ValueError):
@@ -51,8 +92,8 @@ def writable_dir(path: Path) -> Path:
 
 
 def to_dict(config: Any) -> dict[str, Any]:
-    """`dataclasses.asdict(config)` in JSON types (tuples as lists): what `config.json` holds."""
-    return json.loads(json.dumps(dataclasses.asdict(config)))
+    """`config_dict(config)` in JSON types (tuples as lists): what `config.json` holds."""
+    return json.loads(json.dumps(config_dict(config)))
 
 
 def from_dict(cls: type[T], data: Any, *, key: str = "") -> T:
