@@ -38,6 +38,7 @@ __all__ = [
     "step_episode",
     "teacher_action",
     "teacher_episode",
+    "walked_distance",
     "wrap_angle",
 ]
 
@@ -78,6 +79,7 @@ class Observation:
     candidate_features: jax.Array  # [K + 1, F + A], view facing the neighbour ++ angles; STOP 0
     panorama: jax.Array  # [V, F + A], the 36 views ++ angles relative to the heading
     teacher_action: jax.Array  # [] int32, the oracle slot (IL targets, the teacher policy)
+    walked: jax.Array | None = None  # [] float32, metres walked so far (`walked_distance`)
 
 
 _PI = np.float32(np.pi)
@@ -279,6 +281,17 @@ def teacher_action(graphs, state: EnvState, *, kind: TeacherKind = "path") -> ja
 # ----------------------------------------------------------------------------- observe
 
 
+def walked_distance(graphs, state: EnvState) -> jax.Array:
+    """Metres walked so far by one episode: the Euclidean lengths of the steps between
+    consecutive viewpoints of its trajectory (after a re-initialization, the jump to the
+    placed viewpoint counts as one step). `[]` float32."""
+    positions = graphs.positions[state.scan_index]  # [N, 3]
+    nodes = jnp.maximum(state.trajectory, 0)  # PAD rows are masked below
+    step = jnp.linalg.norm(positions[nodes[1:]] - positions[nodes[:-1]], axis=-1)  # [P - 1]
+    taken = jnp.arange(step.shape[0]) < state.trajectory_length - 1
+    return jnp.sum(jnp.where(taken, step, 0.0)).astype(jnp.float32)
+
+
 def _panorama_angle_tables() -> tuple[np.ndarray, np.ndarray, np.ndarray]:
     """Constant `[V * 4]` tables with `angle_features(view - h) = cos h * A + sin h * B + C`."""
     view_heading, view_elevation = features_lib.panorama_angles()
@@ -374,6 +387,7 @@ def observe_episode(
         candidate_features=candidate_features,
         panorama=panorama,
         teacher_action=teacher_episode(graphs, state, kind=teacher),
+        walked=walked_distance(graphs, state),
     )
 
 

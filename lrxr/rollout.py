@@ -74,6 +74,7 @@ class StepRecord(NamedTuple):
     candidate_mask: jax.Array  # [S, B, K + 1] bool
     live: jax.Array  # [S, B] bool, the episode had not finished before this step
     policy_state: Any = None  # [S, B, ...] with `record_policy_state`, else None
+    node: jax.Array | None = None  # [S, B] int32, the viewpoint the step was observed at
 
 
 def choose_action(key, logits, teacher, *, mode: ActionMode, teacher_probability: float = 0.5):
@@ -168,7 +169,7 @@ def rollout(
     angle_repeat: int = 32,
     remat: bool = False,
     transition=Navigation(),
-    record_policy_state: bool = False,
+    record_policy_state: bool | Callable[[Any], Any] = False,
     observation_dtype: str | None = None,
 ):
     """Runs a whole batch of episodes as one `lax.scan`: observe -> act -> choose -> step.
@@ -187,8 +188,10 @@ def rollout(
         `lrxr.reinit.Reinitialization` for the paper's re-initialization evaluation).
       record_policy_state: also record the policy state each step leaves (after `act` and
         `update`, before the transition) in `StepRecord.policy_state`, for inspection (e.g.
-        the attention weights of `lrxr.policy.attention_policy`). Off by default: training and
-        evaluation record nothing more, so their compiled programs are unchanged.
+        the attention weights of `lrxr.policy.attention_policy`); a function (hashable, e.g.
+        a module-level one) records only its value of the batched state instead (e.g. the
+        progress monitor's estimate, `lrxr.training.updates.progress_estimate`). Off by
+        default: training and evaluation record nothing more.
       observation_dtype: the dtype of the observed `candidate_features` and `panorama`
         (`lrxr.env.observe_episode`'s `dtype`, e.g. `"bfloat16"`, which halves what a step
         reads and writes); None keeps float32 (and the compiled program of before).
@@ -221,13 +224,19 @@ def rollout(
         live = ~transition.finished(state)
         action = jnp.where(live, action, stop)
         policy_state = update_batch(policy, params, policy_state, observation, action)
+        recorded = None
+        if callable(record_policy_state):
+            recorded = record_policy_state(policy_state)
+        elif record_policy_state:
+            recorded = policy_state
         record = StepRecord(
             logits=logits,
             action=action,
             teacher_action=observation.teacher_action,
             candidate_mask=observation.candidate_mask,
             live=live,
-            policy_state=policy_state if record_policy_state else None,
+            policy_state=recorded,
+            node=transition.env_state(state).node,
         )
         return step_batch(state, policy_state, action), record
 

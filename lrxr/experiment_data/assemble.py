@@ -70,8 +70,12 @@ class ExperimentData:
         self,
         weights: Mapping[str, float] | None = None,
         reward_weights: Sequence[float] | None = None,
+        *,
+        fine_tune_weights: Mapping[str, float] | None = None,
+        fine_tune_from: int | None = None,
     ) -> TrainSetup:
-        """The `TrainSetup` of one run over this data (`weights`: per source; None equal)."""
+        """The `TrainSetup` of one run over this data (`weights`: per source; None equal;
+        `fine_tune_weights` from iteration `fine_tune_from` on, see `TrainSetup`)."""
         return TrainSetup(
             graphs=self.graphs,
             features=self.features,
@@ -83,6 +87,8 @@ class ExperimentData:
             policy_config=self.policy_config,
             embeddings=self.embeddings,
             reward_weights=reward_weights,
+            fine_tune_weights=fine_tune_weights,
+            fine_tune_from=fine_tune_from,
         )
 
 

@@ -64,7 +64,7 @@ last step's textual and visual attention, and `attention_rollout` returns them f
 with the actions taken (`lrxr.policy.inspection`; training never uses it).
 """
 
-from lrxr.policy.config import PolicyConfig
+from lrxr.policy.config import WALKED_SCALE, PolicyConfig
 from lrxr.policy.functional import count_parameters, init_policy, make_policy
 from lrxr.policy.inspection import (
     AttentionState,
@@ -83,6 +83,7 @@ from lrxr.policy.modules import (
 )
 
 __all__ = [
+    "WALKED_SCALE",
     "AttentionState",
     "AttentionTrace",
     "CoGroundingDecoder",

@@ -7,7 +7,13 @@ from typing import Any
 
 import jax.numpy as jnp
 
-__all__ = ["PolicyConfig"]
+from lrxr.config import added_field
+
+__all__ = ["WALKED_SCALE", "PolicyConfig"]
+
+WALKED_SCALE = 10.0
+"""Metres per unit of the walked-distance input (`PolicyConfig.walked_input`): R2R's
+reference paths are about 10 m long."""
 
 
 @dataclasses.dataclass(frozen=True, kw_only=True)
@@ -44,6 +50,14 @@ class PolicyConfig:
             (`visual_hidden`, or `F + A` with `project_candidates=False`), as scaled
             dot-product attention does; off (the paper's scoring) by default. Unscaled,
             default-size models start with an IL loss near 6 where `log(K + 1)` is about 2.
+        progress_monitor: a progress head on the decoder state (Ma et al. 2019's
+            self-monitoring agent): `p_t = tanh(w . h_t + b)`, kept in
+            `PolicyState.progress`, estimates how far along its path the agent is (trained by
+            `ILConfig.progress_weight`; it does not change the actions). Off by default: the
+            parameters and the policy state are those of before.
+        walked_input: the LSTM also reads the distance walked so far
+            (`Observation.walked`, in units of `WALKED_SCALE` metres), an agent-state input
+            for learning when to stop. Off by default.
         dtype: compute dtype name (`"float32"`, `"bfloat16"`); parameters stay float32 and
             logits are float32.
     """
@@ -61,6 +75,8 @@ class PolicyConfig:
     project_candidates: bool = True
     action_embedding: int = 0
     scale_logits: bool = False
+    progress_monitor: bool = added_field(False)
+    walked_input: bool = added_field(False)
     dtype: str = "float32"
 
     def __post_init__(self):

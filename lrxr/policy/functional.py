@@ -80,7 +80,10 @@ def make_policy(graphdef: nnx.GraphDef, *, train: bool) -> Policy:
             raise ValueError("a train-mode policy needs a PRNG key in act for dropout")
         model = nnx.merge(graphdef, params)
         out = model.step(policy_state, observation, deterministic=deterministic, key=key)
-        return policy_state.replace(hidden=out.hidden, cell=out.cell), out.logits
+        state = policy_state.replace(hidden=out.hidden, cell=out.cell)
+        if out.progress is not None:
+            state = state.replace(progress=out.progress)
+        return state, out.logits
 
     def update(params, policy_state, observation, action):
         model = nnx.merge(graphdef, params)

@@ -11,7 +11,7 @@ import jax
 import jax.numpy as jnp
 from flax import nnx, struct
 
-from lrxr.policy.config import PolicyConfig
+from lrxr.policy.config import WALKED_SCALE, PolicyConfig
 from lrxr.policy.kernels import (
     attend,
     drop_visual,
@@ -43,6 +43,8 @@ class PolicyState:
     cell: jax.Array  # [H] LSTM c_{t-1}
     previous_feature: jax.Array  # [P] feature of the last committed action (its A angle
     #                              channels with action_embedding), zeros at first
+    progress: jax.Array | None = None  # [] float32, the progress monitor's estimate of the
+    #                                    last step (0 at first); None without a monitor
 
 
 class StepOutput(NamedTuple):
@@ -53,6 +55,7 @@ class StepOutput(NamedTuple):
     logits: jax.Array  # [K + 1] float32, -inf at masked candidates
     text_attention: jax.Array  # [T] weights over the instruction tokens
     visual_attention: jax.Array  # [V] weights over the panorama views
+    progress: jax.Array | None = None  # [] float32 in [-1, 1] with a progress monitor
 
 
 def bidirectional_lstm(forward_cell, backward_cell, inputs: jax.Array, mask: jax.Array):
@@ -174,12 +177,17 @@ class CoGroundingDecoder(nnx.Module):
             if config.action_embedding
             else None
         )
+        walked = 1 if config.walked_input else 0
         self.cell = nnx.OptimizedLSTMCell(
-            hidden + features + previous, hidden, dtype=dtype, rngs=rngs
+            hidden + features + previous + walked, hidden, dtype=dtype, rngs=rngs
         )
         action_keys = config.visual_hidden if config.project_candidates else features
         self.action_query = nnx.Linear(2 * hidden, action_keys, dtype=dtype, rngs=rngs)
         self.stop_feature = nnx.Param(jax.random.normal(rngs.params(), (features,)))
+        # Made last, so the other parameters are initialised as without it.
+        self.progress_head = (
+            nnx.Linear(hidden, 1, dtype=dtype, rngs=rngs) if config.progress_monitor else None
+        )
 
     def candidate_table(self, candidate_features: jax.Array) -> jax.Array:
         """`[K + 1, F + A]` candidate features with the STOP row (slot K) the learned feature."""
@@ -239,8 +247,14 @@ class CoGroundingDecoder(nnx.Module):
         if self.action_embedding is not None:
             previous = jnp.tanh(self.action_embedding(previous))  # [E]
             previous = dropout(previous, config.dropout, key_action)
-        lstm_input = jnp.concatenate([text, vision, previous])
+        inputs = [text, vision, previous]
+        if config.walked_input:
+            inputs.append((observation.walked / WALKED_SCALE).astype(dtype)[None])
+        lstm_input = jnp.concatenate(inputs)
         (c_t, h_t), _ = self.cell((c_tm1, h_tm1), lstm_input)
+        progress = None
+        if self.progress_head is not None:  # on the undropped state (the carry's)
+            progress = jnp.tanh(self.progress_head(h_t)[0]).astype(jnp.float32)
 
         h_t_dropped = dropout(h_t, config.dropout, key_hidden)
         selector = self.action_query(jnp.concatenate([text, h_t_dropped]))  # [D_v] or [F + A]
@@ -272,6 +286,7 @@ class CoGroundingDecoder(nnx.Module):
             logits=logits,
             text_attention=text_weights.astype(jnp.float32),
             visual_attention=visual_weights.astype(jnp.float32),
+            progress=progress,
         )
 
 
@@ -301,6 +316,7 @@ class Follower(nnx.Module):
             hidden=hidden.astype(jnp.float32),
             cell=cell.astype(jnp.float32),
             previous_feature=jnp.zeros((self.config.previous_action_size,), jnp.float32),
+            progress=jnp.zeros((), jnp.float32) if self.config.progress_monitor else None,
         )
 
     def step(

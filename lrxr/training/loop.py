@@ -157,6 +157,11 @@ def make_train(
     mesh = _start_mesh(config, loop)
     graphdef, initial_params = _init_followers(config, setup)
     _check_reward_weights(config, setup)
+    if config.il.progress_weight > 0 and not setup.policy_config.progress_monitor:
+        raise ValueError(
+            f"il.progress_weight {config.il.progress_weight} trains a progress monitor: the "
+            "follower needs policy.progress_monitor"
+        )
     program = _Program(
         config=config,
         setup=setup,
@@ -225,8 +230,17 @@ def _chunk_context(config: TrainConfig, setup: TrainSetup, mesh, train_policy) -
     """The keyword arguments of every chunk: the policy, and the graphs, features and training
     data on the mesh's devices."""
     episodes, weights = episode_weights(setup.sources, setup.weights)
+    fine_tune = None
+    if setup.fine_tune_weights is not None:  # the same episodes, in the same order
+        _, fine_tune = episode_weights(setup.sources, setup.fine_tune_weights)
     batch = make_batch(episodes, setup.graphs, setup.vocab, setup.budget)
-    data = make_train_data(batch, weights, setup.reward_weights)
+    data = make_train_data(
+        batch,
+        weights,
+        setup.reward_weights,
+        fine_tune_weights=fine_tune,
+        fine_tune_from=setup.fine_tune_from,
+    )
     device_graphs = jax.device_put(setup.graphs)
     features = jax.device_put(setup.features) if setup.features is not None else None
     data, device_graphs, features = sharding.replicate((data, device_graphs, features), mesh)

@@ -54,6 +54,9 @@ class TrainSetup:
       policy_config: the model; `embeddings` optionally initialises its word embeddings.
       reward_weights: how much each `+`-joined term of the RL reward counts (default 1 each);
         runs that differ only here share one compiled RL program.
+      fine_tune_weights, fine_tune_from: the mixing weights by source from iteration
+        `fine_tune_from` on (IL and RL iterations counted together), e.g. the augmented
+        source's set to 0 to fine-tune on the human pairs alone; None: `weights` throughout.
     """
 
     graphs: Any
@@ -66,3 +69,11 @@ class TrainSetup:
     policy_config: PolicyConfig
     embeddings: np.ndarray | None = None
     reward_weights: Sequence[float] | None = None  # of `TrainConfig.rl.reward`'s terms
+    fine_tune_weights: Mapping[str, float] | None = None
+    fine_tune_from: int | None = None
+
+    def __post_init__(self):
+        if (self.fine_tune_weights is None) != (self.fine_tune_from is None):
+            raise ValueError("TrainSetup: fine_tune_weights and fine_tune_from go together")
+        if self.fine_tune_from is not None and self.fine_tune_from < 0:
+            raise ValueError(f"TrainSetup.fine_tune_from must be >= 0, got {self.fine_tune_from}")

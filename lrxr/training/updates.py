@@ -27,6 +27,7 @@ import optax
 from flax import struct
 
 from lrxr import metrics, rewards, sharding
+from lrxr.config import added_field
 from lrxr.rollout import Policy, rollout
 
 __all__ = [
@@ -40,6 +41,9 @@ __all__ = [
     "episode_reward",
     "il_loss",
     "imitation_nll",
+    "progress_estimate",
+    "progress_loss",
+    "progress_target",
     "init_runner",
     "init_runners",
     "learning_rate_schedule",
@@ -59,11 +63,29 @@ REWARD_TERMS = ("sr", "goal", "ndtw", "sdtw", "fidelity", "focal_soft", "focal_h
 
 @dataclasses.dataclass(frozen=True)
 class ILConfig:
-    """Imitation learning. Paper: 100,000 iterations of student forcing."""
+    """Imitation learning. Paper: 100,000 iterations of student forcing.
+
+    Two ways to teach stopping, both off by default (the loss is then exactly the paper's):
+    `stop_weight` weighs the cross-entropy of the steps whose teacher action is STOP (in every
+    IL term, the RL phase's `il_weight` one too), and `progress_weight` adds the self-monitoring
+    agent's progress loss (Ma et al. 2019; `progress_loss`) to the IL phase, which needs a
+    follower with `PolicyConfig.progress_monitor`.
+    """
 
     iterations: int = 100_000
     forcing: Forcing = "student"
     teacher_probability: float = 0.5  # for forcing="mixed"
+    stop_weight: float = added_field(1.0)
+    """Weight of a STOP step's cross-entropy (1: every live step counts the same)."""
+    progress_weight: float = added_field(0.0)
+    """Weight of the progress monitor's mean squared error in the IL loss (0: none)."""
+
+    def __post_init__(self):
+        if not (self.stop_weight >= 0 and self.progress_weight >= 0):
+            raise ValueError(
+                f"il.stop_weight and il.progress_weight must be >= 0, got {self.stop_weight} "
+                f"and {self.progress_weight}"
+            )
 
 
 @dataclasses.dataclass(frozen=True)
@@ -128,6 +150,11 @@ class TrainData:
     # [T] float32: how much each term of `config.rl.reward` counts (None: 1 each). Runs that
     # differ only in these weights share one compiled RL program.
     reward_weights: jax.Array | None = None
+    # [E] float32, sums to 1: the probabilities from iteration `fine_tune_from` on (speaker-
+    # follower's fine-tuning on the human pairs after training on human + augmented ones);
+    # None: `probabilities` throughout.
+    fine_tune_probabilities: jax.Array | None = None
+    fine_tune_from: jax.Array | None = None  # [] int32, the first iteration that uses them
 
 
 def learning_rate_schedule(config: TrainConfig) -> optax.Schedule:
@@ -161,25 +188,49 @@ def init_runner(key, params, config: TrainConfig) -> RunnerState:
     )
 
 
-def make_train_data(
-    episodes_batch, weights: np.ndarray | None = None, reward_weights=None
-) -> TrainData:
-    """Puts a stacked `EpisodeBatch` on the device; `weights` [E] (uniform by default);
-    `reward_weights` [T] of the RL reward's terms (see `TrainData`)."""
-    valid = np.asarray(episodes_batch.valid, np.float64)
+def _probabilities(valid: np.ndarray, weights, what: str) -> jax.Array:
     w = valid if weights is None else np.asarray(weights, np.float64) * valid
     if w.sum() <= 0:
-        raise ValueError("no valid training episodes to sample from")
+        raise ValueError(f"no valid training episodes to sample from ({what})")
+    return jnp.asarray(w / w.sum(), jnp.float32)
+
+
+def make_train_data(
+    episodes_batch,
+    weights: np.ndarray | None = None,
+    reward_weights=None,
+    *,
+    fine_tune_weights: np.ndarray | None = None,
+    fine_tune_from: int | None = None,
+) -> TrainData:
+    """Puts a stacked `EpisodeBatch` on the device; `weights` [E] (uniform by default);
+    `reward_weights` [T] of the RL reward's terms; `fine_tune_weights` [E], the weights from
+    iteration `fine_tune_from` on (both or neither; see `TrainData`)."""
+    if (fine_tune_weights is None) != (fine_tune_from is None):
+        raise ValueError("fine_tune_weights and fine_tune_from go together")
+    valid = np.asarray(episodes_batch.valid, np.float64)
+    fine_tune = None
+    if fine_tune_weights is not None:
+        fine_tune = _probabilities(valid, fine_tune_weights, "the fine-tuning weights")
     return TrainData(
         episodes=jax.device_put(episodes_batch),
-        probabilities=jnp.asarray(w / w.sum(), jnp.float32),
+        probabilities=_probabilities(valid, weights, "the weights"),
         reward_weights=None if reward_weights is None else jnp.asarray(reward_weights, jnp.float32),
+        fine_tune_probabilities=fine_tune,
+        fine_tune_from=None if fine_tune_from is None else jnp.asarray(fine_tune_from, jnp.int32),
     )
 
 
-def sample_batch(key, data: TrainData, batch_size: int):
-    """`batch_size` episodes drawn with replacement by `data.probabilities`."""
-    index = jax.random.choice(key, data.probabilities.shape[0], (batch_size,), p=data.probabilities)
+def sample_batch(key, data: TrainData, batch_size: int, step=None):
+    """`batch_size` episodes drawn with replacement by `data.probabilities`, or from iteration
+    `data.fine_tune_from` on (`step` [] int32: the iterations done) by
+    `data.fine_tune_probabilities`."""
+    p = data.probabilities
+    if data.fine_tune_probabilities is not None:
+        if step is None:
+            raise ValueError("sample_batch: training data with fine-tuning weights needs `step`")
+        p = jnp.where(step >= data.fine_tune_from, data.fine_tune_probabilities, p)
+    index = jax.random.choice(key, p.shape[0], (batch_size,), p=p)
     return jax.tree_util.tree_map(lambda x: x[index], data.episodes)
 
 
@@ -252,16 +303,63 @@ def _reached_goal(graphs, state, batch, threshold):
     return metrics.within(graphs.distances[batch.scan_index, state.node, goal], threshold)
 
 
-def imitation_nll(records, valid):
-    """Masked cross-entropy of the teacher's actions: `[S, B]` -> scalar (per live step)."""
+def imitation_nll(records, valid, *, stop_weight: float = 1.0):
+    """Masked cross-entropy of the teacher's actions: `[S, B]` -> scalar (per live step).
+
+    `stop_weight` multiplies the terms of the steps whose teacher action is STOP (slot `K`);
+    the sum is still divided by the live steps, so 1 is exactly the unweighted loss.
+    """
     log_p = _log_probs(records)
     nll = -jnp.take_along_axis(log_p, records.teacher_action[..., None], axis=-1)[..., 0]
     mask = (records.live & valid[None, :]).astype(jnp.float32)
-    return _masked_mean(nll, mask)
+    if stop_weight == 1.0:
+        return _masked_mean(nll, mask)
+    stop = records.logits.shape[-1] - 1
+    weight = jnp.where(records.teacher_action == stop, jnp.float32(stop_weight), 1.0)
+    return (nll * weight * mask).sum() / jnp.maximum(mask.sum(), 1.0)
 
 
-def _rollout(key, params, batch, mode, *, policy: Policy, graphs, features, config: TrainConfig):
-    """The training rollout of one batch with `config`'s step budget, teacher and remat."""
+def progress_target(graphs, batch, node_t):
+    """The self-monitoring agent's progress target (Ma et al. 2019, section 3.2): at each
+    step, `1 - d(node_t, goal) / d(start, goal)` with `d` the shortest-path distance, clipped
+    to the monitor's `[-1, 1]` (0 at the start, 1 at the goal, negative further away than the
+    start).
+
+    Args:
+      graphs: the `GraphSet` (its `distances`).
+      batch: the `EpisodeBatch` [B] (its scan, path and path length).
+      node_t: `[S, B]` int32, the viewpoint each step was observed at (`StepRecord.node`).
+
+    Returns:
+      `[S, B]` float32.
+    """
+    rows = jnp.arange(batch.path.shape[0])
+    goal = batch.path[rows, batch.path_length - 1]
+    start_distance = graphs.distances[batch.scan_index, batch.path[:, 0], goal]  # [B]
+    distance = graphs.distances[batch.scan_index[None], node_t, goal[None]]  # [S, B]
+    fraction = 1.0 - distance / jnp.maximum(start_distance, 1e-6)[None]
+    return jnp.clip(fraction, -1.0, 1.0).astype(jnp.float32)
+
+
+def progress_loss(estimate_t, target_t, mask_t):
+    """The progress monitor's loss: the mean squared error of `estimate_t` against `target_t`
+    (both `[S, B]` float32) over the steps of `mask_t` (`[S, B]` bool, live steps of valid
+    episodes); 0 without any."""
+    error = (estimate_t.astype(jnp.float32) - target_t) ** 2
+    return _masked_mean(error, mask_t.astype(jnp.float32))
+
+
+def progress_estimate(policy_state):
+    """What a progress-monitored IL rollout records per step: the policy state's estimate
+    (`lrxr.policy.PolicyState.progress`, `[B]` float32)."""
+    return policy_state.progress
+
+
+def _rollout(
+    key, params, batch, mode, *, policy: Policy, graphs, features, config: TrainConfig, record=False
+):
+    """The training rollout of one batch with `config`'s step budget, teacher and remat;
+    `record` is the rollout's `record_policy_state`."""
     options = dict(
         max_steps=config.max_steps,
         mode=mode,
@@ -269,21 +367,33 @@ def _rollout(key, params, batch, mode, *, policy: Policy, graphs, features, conf
         teacher_probability=config.il.teacher_probability,  # used by mode="mixed" only
         angle_repeat=config.angle_repeat,
         remat=config.remat,
+        record_policy_state=record,
     )
     return rollout(key, policy, params, graphs, features, batch, **options)
 
 
 def il_loss(params, key, batch, *, policy: Policy, graphs, features, config: TrainConfig):
-    """IL loss of one batch with teacher, student or mixed forcing."""
+    """IL loss of one batch with teacher, student or mixed forcing: the cross-entropy of the
+    teacher's actions (STOP steps weighted `il.stop_weight`) plus `il.progress_weight` times
+    the progress monitor's `progress_loss` (logged as `progress`)."""
     mode = {"teacher": "teacher", "student": "sample", "mixed": "mixed"}[config.il.forcing]
+    monitored = config.il.progress_weight > 0
     context = dict(policy=policy, graphs=graphs, features=features, config=config)
-    state, records = _rollout(key, params, batch, mode, **context)
-    loss = imitation_nll(records, batch.valid)
+    record = progress_estimate if monitored else False
+    state, records = _rollout(key, params, batch, mode, record=record, **context)
+    loss = imitation_nll(records, batch.valid, stop_weight=config.il.stop_weight)
+    info = {}
+    if monitored:
+        target = progress_target(graphs, batch, records.node)
+        progress = progress_loss(records.policy_state, target, records.live & batch.valid[None])
+        loss = loss + config.il.progress_weight * progress
+        info["progress"] = progress
     success = _reached_goal(graphs, state, batch, config.threshold)
     return loss, {
         "loss": loss,
         "sr": _masked_mean(success.astype(jnp.float32), batch.valid.astype(jnp.float32)),
         "reward": jnp.zeros(()),
+        **info,
     }
 
 
@@ -326,7 +436,8 @@ def rl_loss(
     entropy_term = _masked_mean(entropy, live)
     loss = policy_term - config.rl.entropy_weight * entropy_term
     if config.rl.il_weight:
-        loss = loss + config.rl.il_weight * imitation_nll(records, batch.valid)
+        nll = imitation_nll(records, batch.valid, stop_weight=config.il.stop_weight)
+        loss = loss + config.rl.il_weight * nll
     success = _reached_goal(graphs, state, batch, config.threshold)
     return loss, {
         "loss": loss,
@@ -347,7 +458,7 @@ def update(
     `model` holds the losses' `policy`, `graphs` and `features`.
     """
     key, key_batch, key_loss = jax.random.split(runner.key, 3)
-    batch = sharding.shard_batch(sample_batch(key_batch, data, config.batch_size))
+    batch = sharding.shard_batch(sample_batch(key_batch, data, config.batch_size, runner.step))
     if phase == "il":
         loss_fn = functools.partial(il_loss, config=config, **model)
     else:
