@@ -26,7 +26,7 @@ from collections.abc import Callable, Iterator, Mapping
 from pathlib import Path
 from typing import Any, Literal
 
-from lrxr.config import ConfigError
+from lrxr.config import ConfigError, added_field
 from lrxr.data import EN_RXR, DataError, Episode, load_fgr2r, load_landmark_rxr, load_r2r, load_rxr
 from lrxr.features import (
     FeatureError,
@@ -66,6 +66,8 @@ class RealDataConfig:
       max_range: metres, `geometric_features`.
       line_of_sight: geometric features count only viewpoints the connectivity files mark
         visible.
+      graph_channels: geometric features also describe the viewpoints one step away
+        (`lrxr.features.GRAPH_CHANNELS`: their degree and spread).
     """
 
     features: Literal["auto", "image", "geometric"] = "auto"
@@ -75,6 +77,7 @@ class RealDataConfig:
     landmark_fields: tuple[str, ...] = ()
     max_range: float = 10.0
     line_of_sight: bool = True
+    graph_channels: bool = added_field(False)
 
     def field_map(self) -> dict[str, str]:
         """`landmark_fields` as `{documented: found}` (a `ConfigError` for a malformed pair)."""
@@ -162,7 +165,12 @@ def load_features(files: RealFiles, graphs, log: Callable[[str], None]):
         f"geometric features (no images: {files.features} not used); "
         f"max range {config.max_range} m{', line of sight' if visible is not None else ''}"
     )
-    return geometric_features(graphs, max_range=config.max_range, visible=visible), note
+    if config.graph_channels:
+        note += ", with the graph channels (degree and spread one step away)"
+    features = geometric_features(
+        graphs, max_range=config.max_range, visible=visible, graph_channels=config.graph_channels
+    )
+    return features, note
 
 
 def en_rxr(path: Path, graphs) -> tuple[list[Episode], str]:

@@ -8,6 +8,7 @@ inside jit. Views follow the R2R discretisation `v = 12 * e + h` (`lrxr.features
 from lrxr.features.geometric import (
     DEFAULT_MAX_RANGE,
     GEOMETRIC_CHANNELS,
+    GRAPH_CHANNELS,
     geometric_features,
     load_visibility,
 )
@@ -45,6 +46,7 @@ from lrxr.features.views import (
 __all__ = [
     "DEFAULT_MAX_RANGE",
     "GEOMETRIC_CHANNELS",
+    "GRAPH_CHANNELS",
     "NUM_ELEVATIONS",
     "NUM_HEADINGS",
     "NUM_VIEWS",

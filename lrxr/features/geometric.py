@@ -23,6 +23,7 @@ from lrxr.graphs import GraphError, GraphSet, read_connectivity
 __all__ = [
     "DEFAULT_MAX_RANGE",
     "GEOMETRIC_CHANNELS",
+    "GRAPH_CHANNELS",
     "geometric_features",
     "load_visibility",
 ]
@@ -41,6 +42,9 @@ GEOMETRIC_CHANNELS = (
 )
 """Names of the channels of `geometric_features`, in order (see its docstring)."""
 
+GRAPH_CHANNELS = ("navigable_degree", "navigable_spread")
+"""The channels `geometric_features(..., graph_channels=True)` appends (see its docstring)."""
+
 DEFAULT_MAX_RANGE = 10.0
 """Metres; about 85% of the `visible` viewpoint pairs of the Matterport3D scans lie within it."""
 
@@ -50,9 +54,10 @@ def geometric_features(
     *,
     max_range: float = DEFAULT_MAX_RANGE,
     visible: np.ndarray | None = None,
+    graph_channels: bool = False,
     dtype: np.dtype | type = np.float32,
 ) -> FeatureTable:
-    """Per-view geometry of every viewpoint, `[R + 1, 36, 10]`.
+    """Per-view geometry of every viewpoint, `[R + 1, 36, 10]` (12 with `graph_channels`).
 
     For viewpoint `i`, the *counted* viewpoints are the other included viewpoints `j` of its scan
     with Euclidean distance `d_ij <= max_range` and, when `visible` is given, `visible[s, i, j]`
@@ -73,6 +78,17 @@ def geometric_features(
     8. `navigable_distance`: metres to the nearest navigable neighbour in the view.
     9. `navigable_height_change`: mean `dz_ij` of the navigable neighbours in the view (stairs).
 
+    With `graph_channels` (`GRAPH_CHANNELS`), how open the viewpoints one step away are:
+
+    10. `navigable_degree`: mean degree (navigable neighbours) of the navigable neighbours in
+        the view.
+    11. `navigable_spread`: mean over the navigable neighbours `j` in the view of the mean
+        Euclidean distance from `j` to its own neighbours (metres).
+
+    A candidate's feature is the view facing it, so channels 8-11 are that candidate's step
+    length, height change, degree and spread whenever no other neighbour shares its view
+    (their means over the neighbours of the view otherwise).
+
     Vectorised NumPy over all node pairs of a scan (a loop over scans only); all 90 Matterport3D
     scans take about a second.
 
@@ -82,8 +98,10 @@ def geometric_features(
       visible: optional `[S, N, N]` bool, `visible[s, i, j]`: `j` can be seen from `i`.
       dtype: float32 or float16.
 
+      graph_channels: append `GRAPH_CHANNELS` (off by default: the table of before).
+
     Returns:
-      A `FeatureTable` with `F = len(GEOMETRIC_CHANNELS)`.
+      A `FeatureTable` with `F = len(GEOMETRIC_CHANNELS)` (`+ len(GRAPH_CHANNELS)`).
     """
     if not max_range > 0 or not np.isfinite(max_range):
         raise FeatureError(f"max_range must be a positive finite number of metres, got {max_range}")
@@ -95,7 +113,8 @@ def geometric_features(
                 f"visible must be a bool array of shape {(s_count, n_max, n_max)} "
                 f"(scans, nodes, nodes), got {visible.dtype} {visible.shape}"
             )
-    table = allocate_table(graphs, feature_size=len(GEOMETRIC_CHANNELS), dtype=dtype)
+    size = len(GEOMETRIC_CHANNELS) + (len(GRAPH_CHANNELS) if graph_channels else 0)
+    table = allocate_table(graphs, feature_size=size, dtype=dtype)
     for s in range(s_count):
         n = int(graphs.node_count[s])
         if n == 0:
@@ -106,12 +125,15 @@ def geometric_features(
             geodesic=np.asarray(graphs.distances[s, :n, :n], np.float64),
             visible=None if visible is None else visible[s, :n, :n],
             max_range=max_range,
+            graph_channels=graph_channels,
         )
         table.features[table.row_index[s, :n]] = channels
     return table
 
 
-def _scan_channels(*, positions, neighbors, geodesic, visible, max_range) -> np.ndarray:
+def _scan_channels(
+    *, positions, neighbors, geodesic, visible, max_range, graph_channels=False
+) -> np.ndarray:
     """`[n, 36, C]` channels of one scan (see `geometric_features`)."""
     n = positions.shape[0]
     delta = positions[None, :, :] - positions[:, None, :]  # [n, n, 3], i -> j
@@ -161,22 +183,26 @@ def _scan_channels(*, positions, neighbors, geodesic, visible, max_range) -> np.
     nav_nearest = np.where(nav_has, extreme(navigable, np.minimum, np.inf), 0.0)
     nav_height = total(navigable, delta[..., 2]) / np.maximum(nav_count, 1)
 
-    channels = np.stack(
-        [
-            count,
-            fraction,
-            nearest,
-            nearest_depth,
-            farthest,
-            height,
-            straight,
-            nav_count,
-            nav_nearest,
-            nav_height,
-        ],
-        axis=-1,
-    )
-    return channels.reshape(n, NUM_VIEWS, len(GEOMETRIC_CHANNELS))
+    planes = [
+        count,
+        fraction,
+        nearest,
+        nearest_depth,
+        farthest,
+        height,
+        straight,
+        nav_count,
+        nav_nearest,
+        nav_height,
+    ]
+    if graph_channels:
+        degree = navigable.sum(axis=1).astype(np.float64)  # [n]
+        spread = (navigable * distance).sum(axis=1) / np.maximum(degree, 1)  # [n]
+        per_view = np.maximum(nav_count, 1)
+        planes.append(total(navigable, np.broadcast_to(degree[None, :], (n, n))) / per_view)
+        planes.append(total(navigable, np.broadcast_to(spread[None, :], (n, n))) / per_view)
+    channels = np.stack(planes, axis=-1)
+    return channels.reshape(n, NUM_VIEWS, len(planes))
 
 
 def load_visibility(connectivity_dir: str | os.PathLike, graphs: GraphSet) -> np.ndarray:
