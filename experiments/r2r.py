@@ -15,7 +15,21 @@ walker) scored by the same evaluator, and the published anchors (`ANCHORS`). Wri
 
 `--augmented FILE` adds R2R-format training pairs (the speaker's back-translated paths,
 `python -m experiments.speaker augment`), drawn with probability `--augmented-share` (0.5);
-their paths must lie in R2R train's scans.
+their paths must lie in R2R train's scans. `--augmented-until STEP` draws them only before
+iteration STEP (IL and RL counted together) and from there on fine-tunes on the human pairs
+alone, as speaker-follower does. `--fine-grained FILE` adds the sub-instruction / sub-path
+pairs of an FG-R2R-format file of R2R train (`python -m experiments.align` writes one),
+drawn with probability `--fine-grained-share` (0.3).
+
+`--train.seeds S` trains `S` seeds (`--train.seed`, +1, ...) as one vmapped program; every
+metric is then their mean, with each seed's value beside it (`"sr/seed0"`, ...), and the
+export writes one folder per seed. The trained agent's per-episode results on R2R val_seen /
+val_unseen (per seed: SR, SPL, nDTW, SDTW, `lrxr.paper.episodes`'s layout) go to
+`episodes.json` beside `r2r.json`, for `lrxr.stats.paired_difference` between two runs
+(`experiments.r2r_levers --compare`). The other levers of issue 37 are config options too:
+`--train.il.stop-weight W` and `--train.il.progress-weight W` with
+`--policy.progress-monitor` (learning to stop, `lrxr.training.updates`), `--graph-channels`
+(`lrxr.features.GRAPH_CHANNELS`) and `--policy.walked-input` (the distance walked so far).
 
 `--export DIR` also writes the R2R test-server submission of the trained agent for all 4,173
 test instructions (`submit_test.json`) and the same for val_seen / val_unseen, each checked by
@@ -36,18 +50,33 @@ import jax
 import tyro
 
 from lrxr import baselines, faults, sharding
-from lrxr.config import ConfigError
-from lrxr.data import DataError, load_r2r
+from lrxr.config import ConfigError, added_field, config_dict
+from lrxr.data import DataError, load_fgr2r, load_r2r, sub_pairs
 from lrxr.data.location import NO_DATA_MESSAGE, find_data_dir
 from lrxr.evaluate import evaluate_predictions, write_submission
 from lrxr.evaluation import evaluate_reinit
 from lrxr.experiment_data import RealDataConfig, RealFiles, RealSet, assemble, open_real
+from lrxr.paper.episodes import episode_record, format_record
 from lrxr.policy import PolicyConfig, count_parameters
 from lrxr.tables import format_table
 from lrxr.training import ILConfig, LoopConfig, RLConfig, TrainConfig, TrainSetup, make_train
-from lrxr.training.loop import evaluate_split
+from lrxr.training.loop import evaluate_split, seed_mean, steps_done
 
-__all__ = ["ANCHORS", "R2RConfig", "fast_config", "main", "run"]
+__all__ = [
+    "ANCHORS",
+    "EPISODES_FILE",
+    "OURS",
+    "R2RConfig",
+    "fast_config",
+    "fine_tuning",
+    "main",
+    "run",
+    "training_sources",
+    "write_results",
+]
+
+OURS = "lrxr (geometric, IL+RL)"
+EPISODES_FILE = "episodes.json"
 
 STANDARD = ("sr", "osr", "ne", "tl", "spl", "ndtw", "sdtw", "cls")
 REINIT = ("sa", "ssa", "ln", "ln_rate")
@@ -126,6 +155,19 @@ class R2RConfig:
     their paths must lie in R2R train's scans."""
     augmented_share: float = 0.5
     """With `augmented`: the share of training samples drawn from it (the rest: R2R train)."""
+    augmented_until: int | None = added_field(None)
+    """With `augmented`: the iteration (IL and RL counted together) from which batches draw no
+    augmented pairs, the fine-tuning on the human ones (None: augmented pairs to the end)."""
+    fine_grained: str | None = added_field(None)
+    """An FG-R2R-format file of R2R train (`python -m experiments.align`): its sub-instruction
+    / sub-path pairs join the training set; its paths must lie in R2R train's scans."""
+    fine_grained_share: float = added_field(0.3)
+    """With `fine_grained`: the share of training samples drawn from its pairs."""
+    graph_channels: bool = added_field(False)
+    """Geometric features with `lrxr.features.GRAPH_CHANNELS` (degree and spread of the
+    viewpoints one step away)."""
+    baselines: bool = added_field(True)
+    """Also score the learning-free baselines (the same in every run)."""
 
 
 def fast_config() -> R2RConfig:
@@ -164,6 +206,7 @@ def _files(data: Path, config: R2RConfig) -> RealFiles:
         embeddings="random",
         max_range=config.max_range,
         line_of_sight=config.line_of_sight,
+        graph_channels=config.graph_channels,
     )
     return RealFiles(data, real)
 
@@ -181,32 +224,74 @@ def _splits(real: RealSet, config: R2RConfig):
     return r2r, fgr2r
 
 
-def training_sources(config: R2RConfig, graphs, r2r: dict, log=print):
-    """`(sources, weights)` of the follower's training set: R2R train, and with
-    `config.augmented` the augmented pairs drawn with probability `config.augmented_share`.
+def training_sources(config: R2RConfig, graphs, r2r: dict, log=print, *, train_scans=None):
+    """`(sources, weights)` of the follower's training set: R2R train, with `config.augmented`
+    the augmented pairs drawn with probability `config.augmented_share`, and with
+    `config.fine_grained` its sub pairs drawn with probability `config.fine_grained_share`
+    (weights None: R2R train alone). `train_scans`: the scans an added path may lie in
+    (default: those of `r2r["train"]`; a prefix run passes the whole split's).
 
     Raises:
-      ConfigError: a share outside (0, 1), or an augmented path in a scan that is not one of
-        R2R train's (naming the file, the instruction and the scan), so no val_unseen or test
-        house ever becomes training data.
+      ConfigError: a share outside (0, 1) or shares that leave R2R train nothing, a
+        fine-tuning step without augmented pairs, or a path of an added file in a scan that is
+        not one of R2R train's (naming the file, the instruction and the scan), so no
+        val_unseen or test house ever becomes training data.
     """
     sources = {"r2r": r2r["train"]}
-    if config.augmented is None:
+    if config.augmented is None and config.augmented_until is not None:
+        raise ConfigError("--augmented-until fine-tunes after augmented pairs: give --augmented")
+    if config.augmented is None and config.fine_grained is None:
         return sources, None
-    if not 0.0 < config.augmented_share < 1.0:
-        raise ConfigError(f"--augmented-share must be in (0, 1), got {config.augmented_share}")
-    augmented = load_r2r(config.augmented, graphs)
-    train_scans = {e.scan for e in r2r["train"]}
-    for episode in augmented:
+    shares = {}
+    if config.augmented is not None:
+        shares["augmented"] = ("--augmented-share", config.augmented_share)
+    if config.fine_grained is not None:
+        shares["fine_grained"] = ("--fine-grained-share", config.fine_grained_share)
+    for flag, share in shares.values():
+        if not 0.0 < share < 1.0:
+            raise ConfigError(f"{flag} must be in (0, 1), got {share}")
+    rest = 1.0 - sum(share for _, share in shares.values())
+    if rest <= 0.0:
+        flags = " + ".join(flag for flag, _ in shares.values())
+        raise ConfigError(f"{flags} must stay below 1 (R2R train's share), got {1.0 - rest}")
+    if train_scans is None:
+        train_scans = {e.scan for e in r2r["train"]}
+    if config.augmented is not None:
+        augmented = load_r2r(config.augmented, graphs)
+        _check_scans(config.augmented, augmented, train_scans)
+        log(f"data: {len(augmented)} augmented pairs from {config.augmented}")
+        sources["augmented"] = augmented
+    if config.fine_grained is not None:
+        annotated = load_fgr2r(config.fine_grained, graphs)
+        _check_scans(config.fine_grained, annotated, train_scans)
+        pairs = sub_pairs(annotated, graphs=graphs)
+        log(f"data: {len(pairs)} fine-grained sub pairs from {config.fine_grained}")
+        sources["fine_grained"] = pairs
+    return sources, {"r2r": rest, **{name: share for name, (_, share) in shares.items()}}
+
+
+def fine_tuning(config: R2RConfig, weights) -> tuple[dict | None, int | None]:
+    """`(fine_tune_weights, fine_tune_from)` of the `TrainSetup`: with
+    `config.augmented_until`, `weights` without the augmented pairs from that iteration on
+    (the other sources keep their ratio); else `(None, None)`.
+
+    Raises:
+      ConfigError: a negative step.
+    """
+    if config.augmented_until is None:
+        return None, None
+    if config.augmented_until < 0:
+        raise ConfigError(f"--augmented-until must be >= 0, got {config.augmented_until}")
+    return {**weights, "augmented": 0.0}, config.augmented_until
+
+
+def _check_scans(path, episodes, train_scans) -> None:
+    for episode in episodes:
         if episode.scan not in train_scans:
             raise ConfigError(
-                f"{config.augmented}: instruction {episode.instruction_id} is in scan "
+                f"{path}: instruction {episode.instruction_id} is in scan "
                 f"{episode.scan}, which is not an R2R train scan"
             )
-    log(f"data: {len(augmented)} augmented pairs from {config.augmented}")
-    sources["augmented"] = augmented
-    share = config.augmented_share
-    return sources, {"r2r": 1.0 - share, "augmented": share}
 
 
 def _first_paths(episodes, count: int | None):
@@ -219,7 +304,7 @@ def _first_paths(episodes, count: int | None):
 
 def _agents(trainer, params):
     return {
-        "lrxr (geometric, IL+RL)": (trainer.eval_policy, params),
+        OURS: (trainer.eval_policy, params),
         "shortest path (teacher)": (baselines.teacher_policy, None),
         "always STOP": (baselines.stop_policy, None),
         "random straight walker": (baselines.straight_walker_policy(5), None),
@@ -340,7 +425,8 @@ def run(
     real = open_real(_files(data, config), needed, say)
     graphs, features = real.graphs, real.features
     r2r, fgr2r = _splits(real, config)
-    sources, weights = training_sources(config, graphs, r2r, say)
+    all_train = {e.scan for e in real.episodes["r2r", "train"]}
+    sources, weights = training_sources(config, graphs, r2r, say, train_scans=all_train)
     # The test split and FG-R2R share the budget (instructions capped at `token_cap` tokens).
     data_set = assemble(
         graphs=graphs,
@@ -356,7 +442,10 @@ def run(
         log=say,
     )
     say(f"data: FG-R2R val_seen {len(fgr2r['val_seen'])}, val_unseen {len(fgr2r['val_unseen'])}")
-    setup = data_set.setup(weights=weights)
+    fine_tune_weights, fine_tune_from = fine_tuning(config, weights)
+    setup = data_set.setup(
+        weights=weights, fine_tune_weights=fine_tune_weights, fine_tune_from=fine_tune_from
+    )
     vocab, budget = data_set.vocab, data_set.budget
     trainer = make_train(
         config.train,
@@ -366,10 +455,11 @@ def run(
         run_config=config,
         resume_command=resume_command,
     )
+    seeds = None if config.train.seeds == 1 else config.train.seeds
     say(
-        f"model: {count_parameters(trainer.initial_params):,} parameters; IL "
-        f"{config.train.il.iterations} + RL {config.train.rl.iterations} updates at batch "
-        f"{config.train.batch_size}"
+        f"model: {count_parameters(trainer.initial_params) // config.train.seeds:,} parameters"
+        f"{f' per seed, {seeds} seeds' if seeds else ''}; IL {config.train.il.iterations} + RL "
+        f"{config.train.rl.iterations} updates at batch {config.train.batch_size}"
     )
     result = trainer(resume=resume)
     say(f"trained in {result.seconds:.0f}s; evaluating every split")
@@ -392,20 +482,46 @@ def run(
     )
     results: dict = {"r2r": {}, "fgr2r": {}, "features": {}}
     ours = {}  # split -> (episodes, standard EvalResult) of the trained agent, for the export
-    for agent, (policy, params) in _agents(trainer, result.runner.params).items():
+    scored = {}  # split -> evaluate_split's result of the trained agent, for episodes.json
+    agents = _agents(trainer, result.runner.params)
+    if not config.baselines:
+        agents = {name: agent for name, agent in agents.items() if agent[1] is not None}
+    for agent, (policy, params) in agents.items():
         results["features"][agent] = "geometric" if params is not None else "none"
+        agent_seeds = seeds if params is not None else None  # learned agents carry the seeds
         for split in ("val_seen", "val_unseen"):
             values, standard, _ = evaluate_split(
-                key, policy, params, setup, config.loop, config.train, r2r[split], device_graphs
+                key,
+                policy,
+                params,
+                setup,
+                config.loop,
+                config.train,
+                r2r[split],
+                device_graphs,
+                seeds=agent_seeds,
             )
-            results["r2r"].setdefault(agent, {})[split] = values
-            if params is not None:
+            results["r2r"].setdefault(agent, {})[split] = _seed_values(values)
+            if agent == OURS:
                 ours[split] = (r2r[split], standard)
+                scored[split] = (values, standard, None)
             reinit = evaluate_reinit(
-                key, policy, params, graphs, features, fgr2r[split], vocab, budget, **reinit_options
+                key,
+                policy,
+                params,
+                graphs,
+                features,
+                fgr2r[split],
+                vocab,
+                budget,
+                seeds=agent_seeds,
+                **reinit_options,
             )
-            results["fgr2r"].setdefault(agent, {})[split] = reinit.metrics
+            reinit_values = [r.metrics for r in reinit] if agent_seeds else reinit.metrics
+            results["fgr2r"].setdefault(agent, {})[split] = _seed_values(reinit_values)
     il_history = [h for h in result.history if h["phase"] == "il"]
+    step = steps_done(result.runner)
+    train_seeds = [config.train.seed + s for s in range(config.train.seeds)]
     results.update(
         anchors=[
             dict(
@@ -419,9 +535,13 @@ def run(
         ],
         after_il=il_history[-1] if il_history else None,
         history=result.history,
+        seeds=train_seeds,
+        step=step,
         train_seconds=result.seconds,
         wall_seconds=time.perf_counter() - started,
-        config=dataclasses.asdict(config),
+        config=config_dict(config),
+        # Popped by `write_results` into `episodes.json`.
+        episodes=episode_record(OURS, train_seeds, step, scored),
     )
     if export_dir is not None:
         _, test, _ = evaluate_split(
@@ -433,12 +553,47 @@ def run(
             config.train,
             r2r["test"],
             device_graphs,
+            seeds=seeds,
         )
         ours["test"] = (r2r["test"], test)
-        results["export"] = export(setup, config, data, export_dir, ours)
+        if seeds is None:
+            results["export"] = export(setup, config, data, export_dir, ours)
+        else:  # one submission per seed
+            results["export"] = {
+                f"seed{s}": export(
+                    setup,
+                    config,
+                    data,
+                    export_dir / f"seed{s}",
+                    {split: (e, r[s]) for split, (e, r) in ours.items()},
+                )
+                for s in range(seeds)
+            }
         say(f"submissions in {export_dir}: {results['export']}")
     say("done")
     return results
+
+
+def _seed_values(values):
+    """One evaluation's metrics, or with several seeds their `seed_mean`."""
+    return seed_mean(values) if isinstance(values, list) else values
+
+
+def write_results(results_dir: Path, results: dict) -> str:
+    """Writes `episodes.json` (popped from `results`), then `r2r.json` and `r2r.md`, to
+    `results_dir` (created if needed); returns the Markdown.
+
+    Raises:
+      WriteFault: the folder cannot be created or a file cannot be written.
+    """
+    record = results.pop("episodes")
+    with faults.writing("the results folder", results_dir):
+        results_dir.mkdir(parents=True, exist_ok=True)
+    text = format_record(record)
+    faults.write_atomic(results_dir / EPISODES_FILE, text, what="the per-episode results")
+    table = results_markdown(results)
+    faults.write_results(results_dir, "r2r", results, table)
+    return table
 
 
 def main(argv=None) -> int:
@@ -483,8 +638,7 @@ def main(argv=None) -> int:
     if not sharding.is_writer():  # one writer in a distributed run (`--loop.distributed`)
         return 0
     with faults.exit_on_fault(out / "checkpoints", command):
-        table = results_markdown(results)
-        faults.write_results(results_dir, "r2r", results, table)
+        table = write_results(results_dir, results)
     print(table)
     return 0
 

@@ -54,11 +54,11 @@ def _listed(values, field: str) -> list:
     return [round(float(v), _DIGITS) for v in values]
 
 
-def episode_record(model: int, seeds: Sequence[int], step: int, splits: Mapping) -> dict:
+def episode_record(model: int | str, seeds: Sequence[int], step: int, splits: Mapping) -> dict:
     """The `episodes.json` content of a model from its validation.
 
     Args:
-      model: the paper's model number.
+      model: the paper's model number (or another run's name, e.g. `experiments.r2r`'s agent).
       seeds: the training seeds, in the order of the results.
       step: the iterations done at the validation.
       splits: per split, `lrxr.training.validation.evaluate_split`'s `(values, standard, reinit)`;
@@ -142,10 +142,11 @@ class SplitEpisodes:
 
 @dataclasses.dataclass(frozen=True)
 class ModelEpisodes:
-    """A model's `episodes.json`: its number, step, seeds and `SplitEpisodes` by split."""
+    """A model's `episodes.json`: its number (or name), step, seeds and `SplitEpisodes` by
+    split."""
 
     path: Path
-    model: int
+    model: int | str
     step: int
     seeds: tuple[int, ...]
     splits: Mapping[str, SplitEpisodes]
@@ -184,4 +185,6 @@ def read_episodes(path: str | Path) -> ModelEpisodes:
         splits[split] = SplitEpisodes(
             path, split, ids, None if landmarks is None else np.asarray(landmarks), per_seed
         )
-    return ModelEpisodes(path, int(record["model"]), int(record["step"]), seeds, splits)
+    model = record["model"]
+    model = model if isinstance(model, str) else int(model)
+    return ModelEpisodes(path, model, int(record["step"]), seeds, splits)

@@ -61,3 +61,72 @@ def test_an_augmented_path_in_an_unseen_scan_is_refused(real, tmp_path):
     bad_share = dataclasses.replace(config, augmented_share=1.0)
     with pytest.raises(ConfigError, match="--augmented-share must be in"):
         r2r.training_sources(bad_share, graphs, {"train": splits["train"]})
+
+
+def _fgr2r_records(episodes, first_id):
+    """FG-R2R records of `episodes`' paths: two sub-instructions, the path cut in two."""
+    records = []
+    for i, e in enumerate(episodes):
+        middle = max(1, len(e.path) // 2)
+        records.append(
+            {
+                **_records([e], first_id + i)[0],
+                "new_instructions": str([[["walk", "past", "the", "table"], ["stop"]]]),
+                "chunk_view": [[[1, middle + 1], [middle + 1, len(e.path)]]],
+            }
+        )
+    return records
+
+
+def test_fine_grained_sub_pairs_join_at_their_share_and_fine_tuning_drops_augmented(real, tmp_path):
+    graphs, splits = real
+    fine = tmp_path / "FGR2R_train.json"
+    fine.write_text(json.dumps(_fgr2r_records(splits["train"][:5], 2_000_000)))
+    augmented = tmp_path / "R2R_augmented.json"
+    augmented.write_text(json.dumps(_records(splits["train"][:3], 1_000_000)))
+    config = dataclasses.replace(
+        r2r.R2RConfig(),
+        augmented=str(augmented),
+        augmented_share=0.2,
+        augmented_until=1500,
+        fine_grained=str(fine),
+        fine_grained_share=0.3,
+    )
+    sources, weights = r2r.training_sources(config, graphs, {"train": splits["train"]})
+    assert weights == pytest.approx({"r2r": 0.5, "augmented": 0.2, "fine_grained": 0.3})
+    pairs = sources["fine_grained"]
+    assert len(pairs) == 10 and {p.kind for p in pairs} == {"sub"}
+    first = splits["train"][0]
+    middle = len(first.path) // 2
+    assert list(pairs[0].path) == list(first.path[: middle + 1])
+    assert list(pairs[1].path) == list(first.path[middle:])
+    assert pairs[1].instruction == "stop"
+    fine_tune, start = r2r.fine_tuning(config, weights)
+    assert start == 1500 and fine_tune == {"r2r": 0.5, "augmented": 0.0, "fine_grained": 0.3}
+    assert r2r.fine_tuning(r2r.R2RConfig(), None) == (None, None)
+    too_much = dataclasses.replace(config, augmented_share=0.5, fine_grained_share=0.5)
+    with pytest.raises(ConfigError, match="must stay below 1"):
+        r2r.training_sources(too_much, graphs, {"train": splits["train"]})
+    alone = dataclasses.replace(r2r.R2RConfig(), augmented_until=10)
+    with pytest.raises(ConfigError, match="give --augmented"):
+        r2r.training_sources(alone, graphs, {"train": splits["train"]})
+
+
+def test_a_fine_grained_path_in_an_unseen_scan_is_refused(real, tmp_path):
+    graphs, splits = real
+    fine = tmp_path / "FGR2R_train.json"
+    unseen = splits["val_unseen"][0]
+    fine.write_text(json.dumps(_fgr2r_records([splits["train"][0], unseen], 5)))
+    config = dataclasses.replace(r2r.R2RConfig(), fine_grained=str(fine))
+    with pytest.raises(ConfigError, match=rf"{fine}: instruction 6_0 is in scan {unseen.scan}"):
+        r2r.training_sources(config, graphs, {"train": splits["train"]})
+    # A prefix run checks against the whole split's scans: a train path outside the prefix's
+    # scans is accepted.
+    prefix = {"train": splits["train"][:1]}
+    other = next(e for e in splits["train"] if e.scan != splits["train"][0].scan)
+    fine.write_text(json.dumps(_fgr2r_records([other], 5)))
+    with pytest.raises(ConfigError, match="not an R2R train scan"):
+        r2r.training_sources(config, graphs, prefix)
+    every = {e.scan for e in splits["train"]}
+    sources, _ = r2r.training_sources(config, graphs, prefix, train_scans=every)
+    assert {p.scan for p in sources["fine_grained"]} == {other.scan}
