@@ -99,6 +99,7 @@ nav:
       - Tables 2-5: paper/tables.md
       - Claims: paper/claims.md
       - Tables on real data: paper/real-data.md
+      - Tables 3 and 4 on real R2R: paper/real-r2r.md
       - Archive: paper/archive.md
   - Real data:
       - The data: real/data.md

@@ -110,6 +110,19 @@ def _table(rows: Sequence[Mapping[str, Any]], columns: Sequence[str]) -> str:
 
 TABLE3_MAIN = "table3_il3000_rl1500"
 TABLE2_MAIN = "table2_il3000"
+# Tables 3 and 4 on real R2R (issue 36's campaign) and its claims beside the synthetic world's.
+TABLE3_R2R = "table3_r2r"
+CLAIMS_R2R = "claims_r2r"
+# Issue 36's follow-up: the same checkpoints rescored on the aligner's val sub-paths.
+TABLE3_R2R_ALIGNED = "table3_r2r_aligned_val"
+CLAIMS_R2R_ALIGNED = "claims_r2r_aligned_val"
+CLAIMS_COLUMNS = {
+    "synthetic world": "claims_il3000_rl1500",
+    "synthetic, 1,000 unseen": "claims_il3000_rl1500_unseen1000",
+    "real R2R": CLAIMS_R2R,
+    "real R2R, aligned val sub-paths": CLAIMS_R2R_ALIGNED,
+}
+README_COLUMNS = {k: CLAIMS_COLUMNS[k] for k in ("synthetic world", "real R2R")}
 REINIT = (("sa", "SA"), ("ssa", "SSA"))
 
 
@@ -142,6 +155,26 @@ def table3_rows(folder: str, results: Path) -> str:
             }
         )
     return _table(rows, ["#", "pairs", "RL reward", "nDTW", "SDTW", "SR", "SA", "SSA", "LN"])
+
+
+def reinit_readings(human: str, aligned: str, results: Path) -> str:
+    """The same checkpoints' Table 4 metrics on val_unseen under two sets of sub-paths: the
+    human ones (`human`'s `table3.json`) and the aligner's (`aligned`'s, a `--rescore` of
+    it), mean ± std over seeds."""
+    found, _ = _models(human, "table3", results)
+    other, _ = _models(aligned, "table3", results)
+    rows = []
+    for number, record in found.items():
+        if number not in other:
+            continue
+        a = _field(record, "splits", "val_unseen", file=f"{human}/table3.json")
+        b = _field(other[number], "splits", "val_unseen", file=f"{aligned}/table3.json")
+        row = {"#": _model_label(number, "table3"), "pairs": record["label"]}
+        for key, name in (*REINIT, ("ln", "LN")):
+            cell = _count if key == "ln" else _pct
+            row[f"{name} human"], row[f"{name} aligned"] = cell(a, key), cell(b, key)
+        rows.append(row)
+    return _table(rows, list(rows[0]))
 
 
 def table3_with_paper(folder: str, results: Path) -> str:
@@ -797,11 +830,18 @@ TABLES: dict[str, Callable[[Path], str]] = {
     "claims-unseen1000-hypotheses": lambda r: claims(
         "claims_il3000_rl1500_unseen1000", r, hypotheses=True
     ),
-    "claim-verdicts": lambda r: claim_verdicts("claims_il3000_rl1500", r),
+    "claim-verdicts": lambda r: claims_side_by_side(README_COLUMNS, r),
     "claim-statements": lambda r: claim_verdicts("claims_il3000_rl1500", r, statements=True),
     "orderings": lambda r: orderings("claims_il3000_rl1500", r),
     "orderings-unseen1000": lambda r: orderings("claims_il3000_rl1500_unseen1000", r),
     "curves": curves,
+    "curves-r2r": lambda r: curves(r, "curves_r2r"),
+    "table3-r2r": lambda r: table3_rows(TABLE3_R2R, r),
+    "table3-r2r-paper": lambda r: table3_with_paper(TABLE3_R2R, r),
+    "table3-r2r-reinit-readings": lambda r: reinit_readings(TABLE3_R2R, TABLE3_R2R_ALIGNED, r),
+    "claims-r2r": lambda r: claims(CLAIMS_R2R, r),
+    "claims-r2r-side-by-side": lambda r: claims_side_by_side(CLAIMS_COLUMNS, r),
+    "orderings-r2r-side-by-side": lambda r: orderings_side_by_side(CLAIMS_COLUMNS, r),
     "table1": table1,
     "throughput-levers": throughput_levers,
     "throughput-final": throughput_final,
