@@ -69,6 +69,7 @@ from lrxr.paper.claims import (
     Comparison,
     compute,
     data_to_decide,
+    format_data_to_decide,
     paper_difference,
     paper_value,
     table_flag,
@@ -143,16 +144,6 @@ def _counts(claim: Mapping) -> str:
     return counts
 
 
-def _to_decide(comparison: Mapping) -> str:
-    """How much more data an inconclusive comparison needs (`lrxr.paper.claims.data_to_decide`)."""
-    if comparison.get("verdict") != "inconclusive":
-        return ""
-    factor = comparison["data_to_decide"]
-    if factor is None:
-        return "none (estimate at the threshold)"
-    return "> 100x" if factor > 100 else f"{factor:.1f}x"
-
-
 def _claim_section(claim: Mapping) -> list[str]:
     parts = [f"### {claim['name']}: {claim['statement']}", ""]
     if claim["missing"]:
@@ -186,7 +177,7 @@ def _claim_section(claim: Mapping) -> list[str]:
                 "ours": _signed(c["ours"]["estimate"], metric),
                 "95% CI": _ci(c["ours"], metric),
                 "verdict": c["verdict"],
-                "to decide": _to_decide(c),
+                "to decide": format_data_to_decide(c),
             }
         )
     return [*parts, format_table(rows), ""]

@@ -31,7 +31,9 @@ from pathlib import Path
 from typing import Any
 
 from lrxr import paper
+from lrxr.paper.claims import claim_verdict, format_data_to_decide
 from lrxr.paper.tables import METRIC_NAMES
+from lrxr.stats import Interval, verdict
 from lrxr.tables import format_table
 
 ROOT = Path(__file__).resolve().parent.parent
@@ -301,21 +303,11 @@ def claims(folder: str, results: Path, *, hypotheses: bool = False) -> str:
                     "paper": "" if comparison["paper"] is None else f"{comparison['paper']:+.1f}",
                     "ours [95% CI]": _interval(comparison["ours"]),
                     "verdict": comparison["verdict"],
-                    "data to decide": _to_decide(comparison),
+                    "data to decide": format_data_to_decide(comparison),
                 }
             )
     columns = ["claim", "comparison", "metric", "paper", "ours [95% CI]", "verdict"]
     return _table(rows, [*columns, "data to decide"])
-
-
-def _to_decide(comparison: Mapping) -> str:
-    """An inconclusive comparison's `data_to_decide` (`lrxr.paper.claims`) as `4.0x`."""
-    if comparison["verdict"] != "inconclusive" or "data_to_decide" not in comparison:
-        return ""  # decided, or a claims.json older than the estimate
-    factor = comparison["data_to_decide"]
-    if factor is None:
-        return "never (no effect)"
-    return "> 100x" if factor > 100 else f"{factor:.1f}x"
 
 
 def claim_verdicts(folder: str, results: Path, *, statements: bool = False) -> str:
@@ -370,13 +362,11 @@ def _paper_cell(claim: Mapping) -> str:
     """What the paper's own table differences say of the claim, with the same rules."""
     verdicts = []
     for c in claim["comparisons"]:
-        on_side = (
-            c["paper"] > c["threshold"] if c["side"] == "above" else c["paper"] < c["threshold"]
-        )
-        verdicts.append("holds" if on_side else "reversed")
+        # The paper's difference as an interval of one point: the rules claims use.
+        point = Interval(c["paper"], c["paper"], c["paper"], level=1.0, draws=0)
+        verdicts.append(verdict(point, c["side"], c["threshold"]))
     counts = " / ".join(str(verdicts.count(v)) for v in _VERDICT_COUNTS)
-    verdict = "reversed" if "reversed" in verdicts else "holds"
-    return f"{verdict} ({counts})"
+    return f"{claim_verdict(verdicts)} ({counts})"
 
 
 def claims_side_by_side(columns: Mapping[str, str], results: Path) -> str:

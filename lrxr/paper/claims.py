@@ -34,8 +34,10 @@ __all__ = [
     "TABLES",
     "Claim",
     "Comparison",
+    "claim_verdict",
     "compute",
     "data_to_decide",
+    "format_data_to_decide",
     "paper_difference",
     "paper_value",
     "table_flag",
@@ -282,7 +284,8 @@ def _scaled(interval: stats.Interval, factor: float) -> stats.Interval:
     )
 
 
-def _claim_verdict(verdicts: Sequence[str]) -> str:
+def claim_verdict(verdicts: Sequence[str]) -> str:
+    """A claim's verdict from its comparisons': reversed if any is, holds if all do."""
     if "reversed" in verdicts:
         return "reversed"
     return "holds" if all(v == "holds" for v in verdicts) else "inconclusive"
@@ -353,11 +356,11 @@ def _claim_record(claim: Claim, runs: _Runs, options: Mapping, *, paper: bool) -
         record["comparisons"].append(row)
     verdicts = [c["verdict"] for c in record["comparisons"] if "verdict" in c]
     if not missing:
-        record["verdict"] = _claim_verdict(verdicts)
+        record["verdict"] = claim_verdict(verdicts)
     elif verdicts:
         # A partial campaign: what the comparisons whose two models ran say, never the claim's
         # verdict (which needs them all).
-        record["partial"] = {"verdict": _claim_verdict(verdicts), "run": len(verdicts)}
+        record["partial"] = {"verdict": claim_verdict(verdicts), "run": len(verdicts)}
     return record
 
 
@@ -378,3 +381,14 @@ def data_to_decide(interval: stats.Interval, threshold: float) -> float | None:
         return None
     reach = interval.estimate - interval.low if gap > 0 else interval.high - interval.estimate
     return max(1.0, (reach / abs(gap)) ** 2)
+
+
+def format_data_to_decide(comparison: Mapping) -> str:
+    """A comparison record's `data_to_decide` as a table cell (`4.0x`); blank for a decided
+    comparison, or a record written before the estimate existed."""
+    if comparison.get("verdict") != "inconclusive" or "data_to_decide" not in comparison:
+        return ""
+    factor = comparison["data_to_decide"]
+    if factor is None:
+        return "never (estimate at the threshold)"
+    return "> 100x" if factor > 100 else f"{factor:.1f}x"
